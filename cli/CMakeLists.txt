@@ -1,0 +1,10 @@
+# The single `goat` binary.
+goat_add_executable(goat_cli
+  OUTPUT_NAME goat
+  SOURCES
+    main.cc
+    cmd_simulate.cc
+    cmd_layouts.cc
+    cmd_bench.cc
+  DEPS goat_game CLI11::CLI11)
+set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

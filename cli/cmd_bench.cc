@@ -1,0 +1,158 @@
+// goat bench env: engine throughput, one JSON object on stdout.
+#include <chrono>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "cli/commands.h"
+#include "game/check.h"
+#include "game/encodings.h"
+#include "game/env.h"
+#include "game/rng.h"
+
+namespace goat::cli {
+
+namespace {
+
+using namespace goat::overcooked;
+using Clock = std::chrono::steady_clock;
+
+struct BenchArgs {
+  std::string layout = "counter_circuit_o_1order";
+  int threads = 2;
+  double seconds = 1.0;
+  int envs = 4096;
+  bool old_dynamics = false;
+};
+
+// Random joint actions drawn in advance, so the timings measure the engine and not the RNG.
+std::vector<uint8_t> RandomActions(size_t n, uint64_t seed) {
+  Rng rng(seed);
+  std::vector<uint8_t> a(n);
+  for (auto& x : a) x = static_cast<uint8_t>(rng.Below(kNumActions));
+  return a;
+}
+
+// Runs body(n) (which does about n units of work and returns how many it did) in growing batches
+// until `seconds` have passed; returns units/s.
+template <typename F>
+double Rate(double seconds, F&& body) {
+  body(1000);  // warm up
+  int64_t done = 0;
+  int64_t batch = 1000;
+  auto start = Clock::now();
+  double elapsed = 0;
+  while (elapsed < seconds) {
+    done += body(batch);
+    elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    if (elapsed < seconds / 10) batch *= 2;
+  }
+  return static_cast<double>(done) / elapsed;
+}
+
+// Steps one environment `iters` times with pre-drawn actions, resetting at the horizon, and
+// calls observe(state) after every step.
+template <typename Observe>
+double SingleEnvRate(const Layout& L, double seconds, const std::vector<uint8_t>& actions,
+                     Observe&& observe) {
+  const int n = L.num_players();
+  const size_t mask = actions.size() / n - 1;  // actions.size()/n is a power of two
+  State s = L.start_state();
+  StepResult r;
+  size_t k = 0;
+  double sink = 0;
+  double rate = Rate(seconds, [&](int64_t iters) {
+    for (int64_t it = 0; it < iters; ++it) {
+      StepInPlace(L, s, &actions[(k++ & mask) * n], r);
+      sink += r.sparse[0];
+      observe(s);
+      if (s.timestep >= 400) s = L.start_state();
+    }
+    return iters;
+  });
+  if (sink < 0) std::fprintf(stderr, "%g\n", sink);  // keeps the loop from being optimised out
+  return rate;
+}
+
+double BatchedRate(const Layout& L, int envs, int threads, double seconds,
+                   const std::vector<uint8_t>& actions) {
+  ThreadPool pool(threads);
+  EnvBatch batch(L, envs, 400, &pool);
+  std::vector<float> sparse(static_cast<size_t>(envs) * L.num_players());
+  std::vector<uint8_t> done(envs);
+  BatchBuffers out;
+  out.sparse = sparse.data();
+  out.done = done.data();
+  batch.Reset(out);
+  const size_t per_step = static_cast<size_t>(envs) * L.num_players();
+  const size_t windows = actions.size() / per_step;
+  size_t k = 0;
+  return Rate(seconds, [&](int64_t iters) {
+    int64_t calls = (iters + envs - 1) / envs;
+    for (int64_t it = 0; it < calls; ++it) batch.Step(&actions[(k++ % windows) * per_step], out);
+    return calls * envs;
+  });
+}
+
+int RunBenchEnv(const BenchArgs& a) {
+  LayoutOptions opts;
+  if (a.old_dynamics) opts.old_dynamics = true;
+  Layout L = Layout::Load(a.layout, opts);
+  if (a.threads < 1 || a.threads > 256) throw InputError("--threads must be 1..256");
+  if (a.seconds <= 0 || a.seconds > 600) throw InputError("--seconds must be in (0, 600]");
+  if (a.envs < 1 || a.envs > (1 << 20)) throw InputError("--envs must be 1..1048576");
+  const int n = L.num_players();
+  std::vector<uint8_t> actions = RandomActions(static_cast<size_t>(1 << 16) * n, 12345);
+
+  double steps = SingleEnvRate(L, a.seconds, actions, [](const State&) {});
+  std::string lossless_note;
+  double lossless = 0;
+  if (n == 2) {
+    std::vector<float> buf(2 * LosslessSize(L));
+    lossless = SingleEnvRate(L, a.seconds, actions,
+                             [&](const State& s) { EncodeLosslessBoth(L, s, 400, buf.data()); });
+  }
+  std::vector<float> feat(static_cast<size_t>(n) * FeaturizeSize(n));
+  double featurize = SingleEnvRate(L, a.seconds, actions, [&](const State& s) {
+    Featurize(L, s, FeatureMode::kDefault, feat.data());
+  });
+  std::vector<uint8_t> batch_actions =
+      RandomActions(static_cast<size_t>(a.envs) * n * 16, 777);
+  double batched1 = BatchedRate(L, a.envs, 1, a.seconds, batch_actions);
+  double batchedT = a.threads == 1 ? batched1 : BatchedRate(L, a.envs, a.threads, a.seconds, batch_actions);
+
+  std::printf(
+      "{\"layout\":\"%s\",\"threads\":%d,\"seconds_per_measurement\":%g,\"envs\":%d,"
+      "\"steps_per_s\":%.0f,\"steps_lossless_per_s\":%s,\"steps_featurize_per_s\":%.0f,"
+      "\"batched_steps_per_s\":%.0f,\"batched_steps_per_s_1thread\":%.0f,"
+      "\"batched_speedup\":%.3f,"
+      "\"python_anchor\":{\"steps_per_s\":65000,\"lossless_per_s\":11500,\"featurize_per_s\":3500,"
+      "\"note\":\"overcooked_ai figures on this machine class, from the issue\"},"
+      "\"ratio_vs_python\":{\"steps\":%.1f,\"lossless\":%.1f,\"featurize\":%.1f}}\n",
+      L.name().c_str(), a.threads, a.seconds, a.envs, steps,
+      n == 2 ? std::to_string(static_cast<long long>(lossless)).c_str() : "null", featurize,
+      batchedT, batched1, batchedT / batched1, steps / 65000.0, lossless / 11500.0,
+      featurize / 3500.0);
+  return 0;
+}
+
+}  // namespace
+
+Runner RegisterBench(CLI::App& app) {
+  auto args = std::make_shared<BenchArgs>();
+  CLI::App* sub = app.add_subcommand("bench", "Benchmarks (one JSON object on stdout)");
+  sub->require_subcommand(1);
+  CLI::App* env = sub->add_subcommand(
+      "env",
+      "Engine throughput with random joint actions: steps_per_s (step only, one core), "
+      "steps_lossless_per_s (step + lossless encoding of both players), steps_featurize_per_s "
+      "(step + featurization of both players), batched_steps_per_s (EnvBatch on --threads)");
+  env->add_option("--layout", args->layout, "layout name or path")->capture_default_str();
+  env->add_option("--threads", args->threads, "threads for batched stepping")->capture_default_str();
+  env->add_option("--seconds", args->seconds, "time per measurement")->capture_default_str();
+  env->add_option("--envs", args->envs, "environments in the batch")->capture_default_str();
+  env->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");
+  return [args] { return RunBenchEnv(*args); };
+}
+
+}  // namespace goat::cli

@@ -1,0 +1,16 @@
+// Subcommands of the `goat` binary. Each Register* adds its subcommand to the app and returns
+// the callback that runs it (exit status).
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace goat::cli {
+
+using Runner = std::function<int()>;
+
+Runner RegisterSimulate(CLI::App& app);
+Runner RegisterLayouts(CLI::App& app);
+Runner RegisterBench(CLI::App& app);
+
+}  // namespace goat::cli

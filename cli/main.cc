@@ -1,0 +1,43 @@
+// goat: the single command-line entry point; subcommands wire the components together.
+#include <cstdio>
+#include <exception>
+#include <map>
+
+#include "cli/commands.h"
+#include "game/check.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "goat-overcooked: an exact, fast Overcooked engine and (as the project grows) a game "
+      "server, human-study system and cooperator trainer.",
+      "goat"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "goat-overcooked 0.1.0");
+  std::map<CLI::App*, goat::cli::Runner> runners;
+  auto add = [&](goat::cli::Runner (*reg)(CLI::App&)) {
+    size_t before = app.get_subcommands({}).size();
+    goat::cli::Runner r = reg(app);
+    auto subs = app.get_subcommands({});
+    if (subs.size() > before) runners[subs.back()] = r;
+  };
+  add(goat::cli::RegisterSimulate);
+  add(goat::cli::RegisterLayouts);
+  add(goat::cli::RegisterBench);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int rc = app.exit(e);
+    return rc == 0 ? 0 : 2;
+  }
+  try {
+    for (auto& [sub, run] : runners)
+      if (sub->parsed()) return run();
+  } catch (const goat::InputError& e) {
+    std::fprintf(stderr, "goat: error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "goat: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

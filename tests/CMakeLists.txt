@@ -1,0 +1,21 @@
+# Tests: unit/ (engine pieces, small games), parity/ (reference traces).
+goat_add_test(game_unit_tests
+  SOURCES
+    unit/literal_test.cc
+    unit/layout_test.cc
+    unit/engine_test.cc
+    unit/conformance_test.cc
+    unit/malformed_test.cc
+    unit/env_test.cc
+    unit/small_games_test.cc
+    support/data.cc
+  DEPS goat_game nlohmann_json::nlohmann_json ZLIB::ZLIB
+  LABELS unit)
+goat_add_test(parity_tests
+  SOURCES
+    parity/trajectory_test.cc
+    parity/scenario_test.cc
+    parity/human_data_test.cc
+    support/data.cc
+  DEPS goat_game nlohmann_json::nlohmann_json ZLIB::ZLIB
+  LABELS parity)
