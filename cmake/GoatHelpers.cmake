@@ -1,4 +1,5 @@
 # Shared compile settings for the project's own targets.
+include(GoogleTest)
 
 set(GOAT_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
     -Wcast-align -Woverloaded-virtual -Wnull-dereference -Werror)
@@ -67,9 +68,10 @@ function(goat_add_test name)
   target_compile_definitions(${name} PRIVATE GOAT_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   goat_target_settings(${name})
-  add_test(NAME ${name} COMMAND ${name})
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 600)
   endif()
-  set_tests_properties(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}")
+  # One ctest entry per test case, so a failure names its case and ctest can run them in parallel.
+  gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
+                       DISCOVERY_TIMEOUT 60)
 endfunction()

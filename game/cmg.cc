@@ -30,12 +30,28 @@ MatrixGame MatrixGame::FromBlocks(std::string name, std::vector<int> block_sizes
   return g;
 }
 
+MatrixGame MatrixGame::FromMatrix(std::string name, int n, std::vector<double> payoff) {
+  if (n <= 0 || n > 4096 || payoff.size() != static_cast<size_t>(n) * n)
+    throw InputError("a payoff matrix must be n x n with 1 <= n <= 4096");
+  MatrixGame g;
+  g.name_ = std::move(name);
+  g.n_ = n;
+  g.sizes_ = {n};
+  g.rewards_ = {0.0};
+  g.block_of_.assign(n, 0);
+  g.payoff_ = std::move(payoff);
+  g.blocks_ = false;
+  return g;
+}
+
 namespace {
-double Round3(double x) { return std::round(x * 1000.0) / 1000.0; }
+// Three decimals, ties to even, as the generator's Python rounding does (0.0625 -> 0.062).
+double Round3(double x) { return std::nearbyint(x * 1000.0) / 1000.0; }
 }  // namespace
 
 std::vector<std::string> MatrixGame::Names() {
-  return {"cmg_s", "cmg_s_suboptimal", "cmg_s_negative", "cmg_needle", "cmg_needle_h"};
+  return {"cmg_s",   "cmg_s_suboptimal", "cmg_s_negative", "cmg_needle", "cmg_needle_h",
+          "cmg_h",   "cmg_ht",           "diagonal",       "lipo_cmg_s", "lipo_cmg_h"};
 }
 
 MatrixGame MatrixGame::Named(std::string_view name) {
@@ -53,6 +69,25 @@ MatrixGame MatrixGame::Named(std::string_view name) {
   if (name == "cmg_needle_h")
     return FromBlocks(std::string(name), {8, 8, 8, 8, 8, 8, 8, 2},
                       {0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 5.0});
+  if (name == "cmg_h" || name == "cmg_ht" || name == "lipo_cmg_h") {
+    std::vector<int> sizes;
+    std::vector<double> r;
+    for (int k = 1; k <= 32; ++k) {
+      sizes.push_back(name == "lipo_cmg_h" ? 33 - k : k);
+      r.push_back(name == "cmg_ht" ? Round3(1.0 / k) : 1.0);
+    }
+    return FromBlocks(std::string(name), sizes, r);
+  }
+  if (name == "lipo_cmg_s") return FromBlocks(std::string(name), std::vector<int>(32, 8), std::vector<double>(32, 1.0));
+  if (name == "diagonal") {
+    // Identity payoff, except that row 1 pays on column 0 instead of column 1.
+    const int n = 20;
+    std::vector<double> p(static_cast<size_t>(n) * n, 0.0);
+    for (int i = 0; i < n; ++i) p[static_cast<size_t>(i) * n + i] = 1.0;
+    p[1 * n + 1] = 0.0;
+    p[1 * n + 0] = 1.0;
+    return FromMatrix(std::string(name), n, p);
+  }
   std::string known;
   for (const auto& n : Names()) known += (known.empty() ? "" : ", ") + n;
   throw InputError("unknown matrix game '" + std::string(name) + "'; known: " + known);
@@ -66,6 +101,12 @@ double MatrixGame::Play(int row, int col) const {
 }
 
 double MatrixGame::Expected(const double* p, const double* q) const {
+  if (!blocks_) {
+    double total = 0;
+    for (int r = 0; r < n_; ++r)
+      for (int c = 0; c < n_; ++c) total += p[r] * Payoff(r, c) * q[c];
+    return total;
+  }
   // Block structure: pᵀPq = Σ_m r_m (Σ_{i∈m} p_i)(Σ_{j∈m} q_j).
   double total = 0;
   int start = 0;

@@ -14,12 +14,16 @@ class MatrixGame {
   // off-block cell pays 0.
   static MatrixGame FromBlocks(std::string name, std::vector<int> block_sizes,
                                std::vector<double> block_rewards);
-  // cmg_s, cmg_s_suboptimal (the paper's Fig. 2 game), cmg_s_negative, cmg_needle, cmg_needle_h.
+  // A game with an explicit n x n payoff (row-major), without block structure.
+  static MatrixGame FromMatrix(std::string name, int n, std::vector<double> payoff);
+  // The games of the CMG and LIPO code bases: cmg_s, cmg_s_suboptimal (the paper's Fig. 2 game), cmg_s_negative, cmg_needle, cmg_needle_h,
+  // cmg_h, cmg_ht, diagonal, lipo_cmg_s, lipo_cmg_h (data/cmg/payoff_matrices.json).
   static MatrixGame Named(std::string_view name);
   static std::vector<std::string> Names();
 
   const std::string& name() const { return name_; }
   int num_actions() const { return n_; }
+  bool block_diagonal() const { return blocks_; }
   int num_blocks() const { return static_cast<int>(sizes_.size()); }
   const std::vector<int>& block_sizes() const { return sizes_; }
   const std::vector<double>& block_rewards() const { return rewards_; }
@@ -38,6 +42,7 @@ class MatrixGame {
   std::vector<double> rewards_;
   std::vector<int> block_of_;
   std::vector<double> payoff_;
+  bool blocks_ = true;
 };
 
 }  // namespace goat::cmg

@@ -9,6 +9,7 @@ goat_add_test(game_unit_tests
     unit/env_test.cc
     unit/small_games_test.cc
     support/data.cc
+    support/compare.cc
   DEPS goat_game nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
 goat_add_test(parity_tests
@@ -17,5 +18,10 @@ goat_add_test(parity_tests
     parity/scenario_test.cc
     parity/human_data_test.cc
     support/data.cc
+    support/compare.cc
   DEPS goat_game nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS parity)
+
+add_test(NAME cli_simulate_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/simulate_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_simulate_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")

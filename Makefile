@@ -1,0 +1,53 @@
+# Two entry points for a fresh Debian 12 machine (see README.md):
+#   make test   installs missing Debian packages, builds (Release) and runs every test
+#   make run    (arrives with the server) — until then: make build, then ./build/goat --help
+BUILD_DIR ?= build
+BUILD_TYPE ?= Release
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+SANITIZE_DIR ?= build-sanitize
+
+# Debian packages the build and tests need (checked with dpkg, installed only when missing).
+DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev \
+                libgtest-dev libgmock-dev
+
+.PHONY: all deps configure build test test-sanitize bench check-parity format clean
+
+all: build
+
+deps:
+	@missing=""; for p in $(DEB_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing missing Debian packages:$$missing"; \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+
+configure: deps
+	cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=$(BUILD_TYPE)
+
+build: configure
+	cmake --build $(BUILD_DIR) -j $(JOBS)
+
+test: build
+	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
+
+# Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer (part of `make test`).
+test-sanitize: deps
+	cmake -S . -B $(SANITIZE_DIR) -DCMAKE_BUILD_TYPE=Debug -DGOAT_SANITIZE=address,undefined
+	cmake --build $(SANITIZE_DIR) -j $(JOBS) --target game_unit_tests goat_cli
+	cd $(SANITIZE_DIR) && ctest --output-on-failure -L unit
+
+bench: build
+	./$(BUILD_DIR)/goat bench env --layout counter_circuit_o_1order --threads 2
+
+# The external parity check that reviewers run (needs python3 and the shared folder).
+check-parity: build
+	python3 ../shared/tools/check_simulate.py --goat $(BUILD_DIR)/goat ../shared/data/reference/overcooked
+
+format:
+	clang-format -i $$(git ls-files '*.h' '*.cc')
+
+clean:
+	rm -rf $(BUILD_DIR) $(SANITIZE_DIR)
