@@ -33,11 +33,11 @@ build: configure
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
 
-# Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer (part of `make test`).
+# Every test again under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-sanitize: deps
 	cmake -S . -B $(SANITIZE_DIR) -DCMAKE_BUILD_TYPE=Debug -DGOAT_SANITIZE=address,undefined
-	cmake --build $(SANITIZE_DIR) -j $(JOBS) --target game_unit_tests goat_cli
-	cd $(SANITIZE_DIR) && ctest --output-on-failure -L unit
+	cmake --build $(SANITIZE_DIR) -j $(JOBS)
+	cd $(SANITIZE_DIR) && ctest --output-on-failure -j $(JOBS)
 
 bench: build
 	./$(BUILD_DIR)/goat bench env --layout counter_circuit_o_1order --threads 2

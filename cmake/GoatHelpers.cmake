@@ -12,7 +12,7 @@ if(GOAT_SANITIZE)
       message(FATAL_ERROR "GOAT_SANITIZE: unknown sanitizer '${_san}' (use address, undefined, thread, leak)")
     endif()
   endforeach()
-  set(GOAT_SANITIZE_FLAGS -fsanitize=${GOAT_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  set(GOAT_SANITIZE_FLAGS -fsanitize=${GOAT_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all -O1)
 endif()
 
 function(goat_target_settings target)

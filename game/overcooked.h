@@ -21,7 +21,7 @@ namespace goat::overcooked {
 
 constexpr int kMaxPlayers = 9;
 constexpr int kMaxPots = 4;  // the set-order emulation of engine Appendix A holds up to 4 pots
-constexpr int kMaxObjects = 256;
+constexpr int kMaxObjects = 128;
 constexpr int kMaxSide = 32;  // bounds the per-pose distance tables
 constexpr int kNumActions = 6;
 constexpr int kNumRecipes = 9;

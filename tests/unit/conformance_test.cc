@@ -18,6 +18,7 @@ struct Case {
   std::string layout;
   bool old_dynamics;
 };
+void PrintTo(const Case& c, std::ostream* os) { *os << c.layout << (c.old_dynamics ? " (old dynamics)" : ""); }
 
 std::vector<Case> Cases() {
   std::vector<Case> out;
