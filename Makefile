@@ -32,6 +32,7 @@ build: configure
 
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
+	$(MAKE) --no-print-directory test-sanitize
 
 # Every test again under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-sanitize: deps

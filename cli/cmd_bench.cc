@@ -1,4 +1,5 @@
 // goat bench env: engine throughput, one JSON object on stdout.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <string>
@@ -49,6 +50,10 @@ double Rate(double seconds, F&& body) {
   }
   return static_cast<double>(done) / elapsed;
 }
+
+// This machine is shared and noisy: each figure is the best of kRounds short runs, and figures
+// that are compared with each other are measured in alternation.
+constexpr int kRounds = 3;
 
 // Steps one environment `iters` times with pre-drawn actions, resetting at the horizon, and
 // calls observe(state) after every step.
@@ -104,32 +109,34 @@ int RunBenchEnv(const BenchArgs& a) {
   const int n = L.num_players();
   std::vector<uint8_t> actions = RandomActions(static_cast<size_t>(1 << 16) * n, 12345);
 
-  double steps = SingleEnvRate(L, a.seconds, actions, [](const State&) {});
-  std::string lossless_note;
-  double lossless = 0;
-  if (n == 2) {
-    std::vector<float> buf(2 * LosslessSize(L));
-    lossless = SingleEnvRate(L, a.seconds, actions,
-                             [&](const State& s) { EncodeLosslessBoth(L, s, 400, buf.data()); });
-  }
+  const double slice = a.seconds / kRounds;
+  std::vector<float> buf(2 * LosslessSize(L));
   std::vector<float> feat(static_cast<size_t>(n) * FeaturizeSize(n));
-  double featurize = SingleEnvRate(L, a.seconds, actions, [&](const State& s) {
-    Featurize(L, s, FeatureMode::kDefault, feat.data());
-  });
-  std::vector<uint8_t> batch_actions =
-      RandomActions(static_cast<size_t>(a.envs) * n * 16, 777);
-  double batched1 = BatchedRate(L, a.envs, 1, a.seconds, batch_actions);
-  double batchedT = a.threads == 1 ? batched1 : BatchedRate(L, a.envs, a.threads, a.seconds, batch_actions);
+  std::vector<uint8_t> batch_actions = RandomActions(static_cast<size_t>(a.envs) * n * 16, 777);
+  double steps = 0, lossless = 0, featurize = 0, batched1 = 0, batchedT = 0;
+  for (int round = 0; round < kRounds; ++round) {
+    steps = std::max(steps, SingleEnvRate(L, slice, actions, [](const State&) {}));
+    if (n == 2)
+      lossless = std::max(lossless, SingleEnvRate(L, slice, actions, [&](const State& s) {
+                            EncodeLosslessBoth(L, s, 400, buf.data());
+                          }));
+    featurize = std::max(featurize, SingleEnvRate(L, slice, actions, [&](const State& s) {
+                           Featurize(L, s, FeatureMode::kDefault, feat.data());
+                         }));
+    batched1 = std::max(batched1, BatchedRate(L, a.envs, 1, slice, batch_actions));
+    if (a.threads > 1) batchedT = std::max(batchedT, BatchedRate(L, a.envs, a.threads, slice, batch_actions));
+  }
+  if (a.threads == 1) batchedT = batched1;
 
   std::printf(
-      "{\"layout\":\"%s\",\"threads\":%d,\"seconds_per_measurement\":%g,\"envs\":%d,"
+      "{\"layout\":\"%s\",\"threads\":%d,\"seconds_per_measurement\":%g,\"rounds\":%d,\"envs\":%d,"
       "\"steps_per_s\":%.0f,\"steps_lossless_per_s\":%s,\"steps_featurize_per_s\":%.0f,"
       "\"batched_steps_per_s\":%.0f,\"batched_steps_per_s_1thread\":%.0f,"
       "\"batched_speedup\":%.3f,"
       "\"python_anchor\":{\"steps_per_s\":65000,\"lossless_per_s\":11500,\"featurize_per_s\":3500,"
       "\"note\":\"overcooked_ai figures on this machine class, from the issue\"},"
       "\"ratio_vs_python\":{\"steps\":%.1f,\"lossless\":%.1f,\"featurize\":%.1f}}\n",
-      L.name().c_str(), a.threads, a.seconds, a.envs, steps,
+      L.name().c_str(), a.threads, a.seconds, kRounds, a.envs, steps,
       n == 2 ? std::to_string(static_cast<long long>(lossless)).c_str() : "null", featurize,
       batchedT, batched1, batchedT / batched1, steps / 65000.0, lossless / 11500.0,
       featurize / 3500.0);
@@ -149,7 +156,8 @@ Runner RegisterBench(CLI::App& app) {
       "(step + featurization of both players), batched_steps_per_s (EnvBatch on --threads)");
   env->add_option("--layout", args->layout, "layout name or path")->capture_default_str();
   env->add_option("--threads", args->threads, "threads for batched stepping")->capture_default_str();
-  env->add_option("--seconds", args->seconds, "time per measurement")->capture_default_str();
+  env->add_option("--seconds", args->seconds, "time per measurement (best of 3 runs of a third each)")
+      ->capture_default_str();
   env->add_option("--envs", args->envs, "environments in the batch")->capture_default_str();
   env->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");
   return [args] { return RunBenchEnv(*args); };

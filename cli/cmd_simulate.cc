@@ -131,6 +131,23 @@ std::vector<uint8_t> ParseJointAction(const std::string& line, const Layout& L) 
   return std::vector<uint8_t>(acts.begin(), acts.end());
 }
 
+constexpr size_t kMaxLine = 1 << 16;
+constexpr std::streamsize kMaxStateFile = 64 << 20;
+
+// getline that stops storing after `limit` + 1 bytes (the rest of the line is skipped), so a
+// stream without line breaks cannot exhaust memory.
+bool ReadLine(std::istream& in, std::string& line, size_t limit) {
+  line.clear();
+  int c;
+  bool any = false;
+  while ((c = in.get()) != EOF) {
+    any = true;
+    if (c == '\n') return true;
+    if (line.size() <= limit) line.push_back(static_cast<char>(c));
+  }
+  return any;
+}
+
 int RunSimulate(const SimulateArgs& a) {
   LayoutOptions opts;
   if (a.old_dynamics) opts.old_dynamics = true;
@@ -140,6 +157,9 @@ int RunSimulate(const SimulateArgs& a) {
   if (!a.start_state.empty()) {
     std::ifstream in(a.start_state, std::ios::binary);
     if (!in) throw InputError("--start-state: cannot open '" + a.start_state + "'");
+    in.seekg(0, std::ios::end);
+    if (in.tellg() > kMaxStateFile) throw InputError("--start-state: '" + a.start_state + "' is larger than 64 MiB");
+    in.seekg(0);
     std::stringstream ss;
     ss << in.rdbuf();
     try {
@@ -163,8 +183,13 @@ int RunSimulate(const SimulateArgs& a) {
   }
   std::string line;
   long line_no = 0;
-  while (std::getline(std::cin, line)) {
+  while (ReadLine(std::cin, line, kMaxLine)) {
     ++line_no;
+    if (line.size() > kMaxLine) {
+      std::fprintf(stderr, "goat simulate: line %ld: longer than %zu bytes; a joint action is a short JSON list\n",
+                   line_no, kMaxLine);
+      return 2;
+    }
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     int t = env.state().timestep;
     const StepResult* r;

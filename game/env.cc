@@ -106,10 +106,13 @@ void EnvBatch::StepRange(int begin, int end, const uint8_t* actions, const Batch
 
 void EnvBatch::Step(const uint8_t* actions, const BatchBuffers& out) {
   const size_t total = static_cast<size_t>(spec_.num_envs) * spec_.num_players;
-  for (size_t k = 0; k < total; ++k)
-    if (actions[k] >= kNumActions)
-      throw InputError("action " + std::to_string(actions[k]) + " at index " + std::to_string(k) +
-                       " is out of range (0..5)");
+  uint8_t worst = 0;
+  for (size_t k = 0; k < total; ++k) worst = std::max(worst, actions[k]);  // vectorizes
+  if (worst >= kNumActions)
+    for (size_t k = 0; k < total; ++k)
+      if (actions[k] >= kNumActions)
+        throw InputError("action " + std::to_string(actions[k]) + " at index " + std::to_string(k) +
+                         " is out of range (0..5)");
   if (!pool_ || pool_->num_threads() == 1) {
     StepRange(0, spec_.num_envs, actions, out);
   } else {

@@ -55,6 +55,8 @@ echo '{"players": [' > "$tmp/trunc.json"
 expect_error "truncated start state" "trunc.json:2:1" '' simulate --layout cramped_room --start-state "$tmp/trunc.json"
 printf 'this is not a layout' > "$tmp/junk.layout"
 expect_error "junk layout file" "junk.layout:1:1" '' simulate --layout "$tmp/junk.layout"
+long=$(head -c 100000 /dev/zero | tr '\0' '[')
+expect_error "endless line" "line 1: longer than 65536 bytes" "$long" simulate --layout cramped_room
 expect_error "unknown flag" "--frobnicate" '' simulate --layout cramped_room --frobnicate
 expect_error "bench bad threads" "--threads must be 1..256" '' bench env --threads 0 --seconds 0.01
 expect_error "layouts show unknown" "not found" '' layouts show nope
