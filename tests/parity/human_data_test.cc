@@ -78,16 +78,8 @@ TEST_P(HumanDataTest, ReplaysStepwiseAndChained) {
               std::filesystem::path(GetParam()).filename().c_str(), n, reward_steps, engine_total);
 }
 
-std::string Name(const ::testing::TestParamInfo<std::string>& info) {
-  std::string s = std::filesystem::path(info.param).filename().string();
-  s = s.substr(0, s.find('.'));
-  for (auto& c : s)
-    if (!isalnum(static_cast<unsigned char>(c))) c = '_';
-  return s;
-}
-
 INSTANTIATE_TEST_SUITE_P(Human, HumanDataTest, ::testing::ValuesIn(ListFiles(DataPath("human"), ".jsonl.gz")),
-                         Name);
+                         [](const auto& p) { return FileTestName(p.param); });
 
 }  // namespace
 }  // namespace goat::testing

@@ -135,16 +135,9 @@ TEST_P(TrajectoryTest, ChainedReplayMatchesEveryStep) {
               counts.featurize, counts.counter_goals, counts.phi);
 }
 
-std::string Name(const ::testing::TestParamInfo<std::string>& info) {
-  std::string s = std::filesystem::path(info.param).filename().string();
-  s = s.substr(0, s.find('.'));
-  for (auto& c : s)
-    if (!isalnum(static_cast<unsigned char>(c))) c = '_';
-  return s;
-}
-
 INSTANTIATE_TEST_SUITE_P(Reference, TrajectoryTest,
-                         ::testing::ValuesIn(ListFiles(DataPath("reference/trajectories"), ".jsonl.gz")), Name);
+                         ::testing::ValuesIn(ListFiles(DataPath("reference/trajectories"), ".jsonl.gz")),
+                         [](const auto& p) { return FileTestName(p.param); });
 
 TEST(TrajectoryFiles, AllTwentyTwoPresent) {
   EXPECT_EQ(ListFiles(DataPath("reference/trajectories"), ".jsonl.gz").size(), 22u);

@@ -29,6 +29,14 @@ std::vector<nlohmann::json> ReadJsonLines(const std::string& path) {
   return out;
 }
 
+std::string FileTestName(const std::string& path) {
+  std::string s = std::filesystem::path(path).filename().string();
+  s = s.substr(0, s.find('.'));
+  for (auto& c : s)
+    if (!isalnum(static_cast<unsigned char>(c))) c = '_';
+  return s;
+}
+
 std::vector<std::string> ListFiles(const std::string& dir, const std::string& suffix) {
   std::vector<std::string> out;
   for (const auto& e : std::filesystem::directory_iterator(dir)) {
