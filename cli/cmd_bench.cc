@@ -124,7 +124,8 @@ int RunBenchEnv(const BenchArgs& a) {
                            Featurize(L, s, FeatureMode::kDefault, feat.data());
                          }));
     batched1 = std::max(batched1, BatchedRate(L, a.envs, 1, slice, batch_actions));
-    if (a.threads > 1) batchedT = std::max(batchedT, BatchedRate(L, a.envs, a.threads, slice, batch_actions));
+    if (a.threads > 1)
+      batchedT = std::max(batchedT, BatchedRate(L, a.envs, a.threads, slice, batch_actions));
   }
   if (a.threads == 1) batchedT = batched1;
 
@@ -149,14 +150,16 @@ Runner RegisterBench(CLI::App& app) {
   auto args = std::make_shared<BenchArgs>();
   CLI::App* sub = app.add_subcommand("bench", "Benchmarks (one JSON object on stdout)");
   sub->require_subcommand(1);
-  CLI::App* env = sub->add_subcommand(
-      "env",
+  CLI::App* env = sub->add_subcommand("env", "Engine throughput (steps, encodings, batched)");
+  env->footer(
       "Engine throughput with random joint actions: steps_per_s (step only, one core), "
       "steps_lossless_per_s (step + lossless encoding of both players), steps_featurize_per_s "
       "(step + featurization of both players), batched_steps_per_s (EnvBatch on --threads)");
   env->add_option("--layout", args->layout, "layout name or path")->capture_default_str();
-  env->add_option("--threads", args->threads, "threads for batched stepping")->capture_default_str();
-  env->add_option("--seconds", args->seconds, "time per measurement (best of 3 runs of a third each)")
+  env->add_option("--threads", args->threads, "threads for batched stepping")
+      ->capture_default_str();
+  env->add_option("--seconds", args->seconds,
+                  "time per measurement (best of 3 runs of a third each)")
       ->capture_default_str();
   env->add_option("--envs", args->envs, "environments in the batch")->capture_default_str();
   env->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");

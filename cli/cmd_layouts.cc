@@ -33,7 +33,9 @@ int ListLayouts(bool json) {
       std::printf("%-38s %2dx%-2d  %d player%s  %zu pot%s  %s\n", name.c_str(), L.width(),
                   L.height(), L.num_players(), L.num_players() == 1 ? " " : "s", L.pots().size(),
                   L.pots().size() == 1 ? " " : "s",
-                  L.tomato_dispensers().empty() ? "onions" : L.onion_dispensers().empty() ? "tomatoes" : "onions+tomatoes");
+                  L.tomato_dispensers().empty()  ? "onions"
+                  : L.onion_dispensers().empty() ? "tomatoes"
+                                                 : "onions+tomatoes");
     }
     first = false;
   }

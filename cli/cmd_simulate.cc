@@ -124,7 +124,8 @@ std::vector<uint8_t> ParseJointAction(const std::string& line, const Layout& L) 
   std::vector<int64_t> acts;
   for (const auto& a : v.as_list()) {
     if (!a.is_int())
-      throw InputError(std::string("actions must be integers 0..5, got ") + Value::KindName(a.kind()));
+      throw InputError(std::string("actions must be integers 0..5, got ") +
+                       Value::KindName(a.kind()));
     acts.push_back(a.as_int());
   }
   ValidateJointAction(L, acts);
@@ -158,7 +159,8 @@ int RunSimulate(const SimulateArgs& a) {
     std::ifstream in(a.start_state, std::ios::binary);
     if (!in) throw InputError("--start-state: cannot open '" + a.start_state + "'");
     in.seekg(0, std::ios::end);
-    if (in.tellg() > kMaxStateFile) throw InputError("--start-state: '" + a.start_state + "' is larger than 64 MiB");
+    if (in.tellg() > kMaxStateFile)
+      throw InputError("--start-state: '" + a.start_state + "' is larger than 64 MiB");
     in.seekg(0);
     std::stringstream ss;
     ss << in.rdbuf();
@@ -186,8 +188,10 @@ int RunSimulate(const SimulateArgs& a) {
   while (ReadLine(std::cin, line, kMaxLine)) {
     ++line_no;
     if (line.size() > kMaxLine) {
-      std::fprintf(stderr, "goat simulate: line %ld: longer than %zu bytes; a joint action is a short JSON list\n",
-                   line_no, kMaxLine);
+      std::fprintf(
+          stderr,
+          "goat simulate: line %ld: longer than %zu bytes; a joint action is a short JSON list\n",
+          line_no, kMaxLine);
       return 2;
     }
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
@@ -222,13 +226,15 @@ int RunSimulate(const SimulateArgs& a) {
 Runner RegisterSimulate(CLI::App& app) {
   auto args = std::make_shared<SimulateArgs>();
   CLI::App* sub = app.add_subcommand(
-      "simulate",
+      "simulate", "Step the engine with joint actions from stdin; one JSON line per step");
+  sub->footer(
       "Step the engine with joint actions read as JSON lines from stdin ([a0, a1], actions 0..5 "
       "= N, S, E, W, STAY, INTERACT); write one JSON line per step: t, state (overcooked_ai "
       "to_dict of the state after the step), sparse_r_by_agent, shaped_r_by_agent, events (only "
       "those that fired) and the requested encodings of the state after the step. A bad line is "
       "reported with its line number on stderr and exit status 2.");
-  sub->add_option("--layout", args->layout, "bundled layout name or path to a .layout file")->required();
+  sub->add_option("--layout", args->layout, "bundled layout name or path to a .layout file")
+      ->required();
   sub->add_flag("--old-dynamics", args->old_dynamics,
                 "old cooking rules: a pot starts cooking by itself with 3 ingredients");
   sub->add_option("--horizon", args->horizon, "episode length (urgency channel and done)")

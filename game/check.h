@@ -18,7 +18,7 @@ class InputError : public std::runtime_error {
 }  // namespace goat
 
 // A violated internal invariant: a bug in this code base, never a consequence of user input.
-#define GOAT_CHECK(cond, msg)                                  \
-  do {                                                         \
+#define GOAT_CHECK(cond, msg)                                           \
+  do {                                                                  \
     if (!(cond)) ::goat::CheckFailed(__FILE__, __LINE__, #cond, (msg)); \
   } while (0)

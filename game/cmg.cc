@@ -26,7 +26,8 @@ MatrixGame MatrixGame::FromBlocks(std::string name, std::vector<int> block_sizes
   g.payoff_.assign(static_cast<size_t>(g.n_) * g.n_, 0.0);
   for (int r = 0; r < g.n_; ++r)
     for (int c = 0; c < g.n_; ++c)
-      if (g.block_of_[r] == g.block_of_[c]) g.payoff_[static_cast<size_t>(r) * g.n_ + c] = g.rewards_[g.block_of_[r]];
+      if (g.block_of_[r] == g.block_of_[c])
+        g.payoff_[static_cast<size_t>(r) * g.n_ + c] = g.rewards_[g.block_of_[r]];
   return g;
 }
 
@@ -50,8 +51,8 @@ double Round3(double x) { return std::nearbyint(x * 1000.0) / 1000.0; }
 }  // namespace
 
 std::vector<std::string> MatrixGame::Names() {
-  return {"cmg_s",   "cmg_s_suboptimal", "cmg_s_negative", "cmg_needle", "cmg_needle_h",
-          "cmg_h",   "cmg_ht",           "diagonal",       "lipo_cmg_s", "lipo_cmg_h"};
+  return {"cmg_s", "cmg_s_suboptimal", "cmg_s_negative", "cmg_needle", "cmg_needle_h",
+          "cmg_h", "cmg_ht",           "diagonal",       "lipo_cmg_s", "lipo_cmg_h"};
 }
 
 MatrixGame MatrixGame::Named(std::string_view name) {
@@ -59,7 +60,8 @@ MatrixGame MatrixGame::Named(std::string_view name) {
   if (name == "cmg_s" || name == "cmg_s_negative") {
     std::vector<double> r;
     bool neg = name == "cmg_s_negative";
-    for (int m = 0; m < 8; ++m) r.push_back(Round3(neg ? -1.0 + 2.0 * m / 7.0 : 0.5 + 0.5 * m / 7.0));
+    for (int m = 0; m < 8; ++m)
+      r.push_back(Round3(neg ? -1.0 + 2.0 * m / 7.0 : 0.5 + 0.5 * m / 7.0));
     return FromBlocks(std::string(name), eight, r);
   }
   if (name == "cmg_s_suboptimal")
@@ -78,7 +80,8 @@ MatrixGame MatrixGame::Named(std::string_view name) {
     }
     return FromBlocks(std::string(name), sizes, r);
   }
-  if (name == "lipo_cmg_s") return FromBlocks(std::string(name), std::vector<int>(32, 8), std::vector<double>(32, 1.0));
+  if (name == "lipo_cmg_s")
+    return FromBlocks(std::string(name), std::vector<int>(32, 8), std::vector<double>(32, 1.0));
   if (name == "diagonal") {
     // Identity payoff, except that row 1 pays on column 0 instead of column 1.
     const int n = 20;

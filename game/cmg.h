@@ -16,8 +16,9 @@ class MatrixGame {
                                std::vector<double> block_rewards);
   // A game with an explicit n x n payoff (row-major), without block structure.
   static MatrixGame FromMatrix(std::string name, int n, std::vector<double> payoff);
-  // The games of the CMG and LIPO code bases: cmg_s, cmg_s_suboptimal (the paper's Fig. 2 game), cmg_s_negative, cmg_needle, cmg_needle_h,
-  // cmg_h, cmg_ht, diagonal, lipo_cmg_s, lipo_cmg_h (data/cmg/payoff_matrices.json).
+  // The games of the CMG and LIPO code bases: cmg_s, cmg_s_suboptimal (the paper's Fig. 2 game),
+  // cmg_s_negative, cmg_needle, cmg_needle_h, cmg_h, cmg_ht, diagonal, lipo_cmg_s, lipo_cmg_h
+  // (data/cmg/payoff_matrices.json).
   static MatrixGame Named(std::string_view name);
   static std::vector<std::string> Names();
 

@@ -58,7 +58,8 @@ int MoveToward(int x, int y, int tx, int ty) {
 }
 
 Heuristic::Heuristic(int id) : id_(id) {
-  if (id < 1 || id > 11) throw InputError("reaching-game heuristics are H1..H11, got H" + std::to_string(id));
+  if (id < 1 || id > 11)
+    throw InputError("reaching-game heuristics are H1..H11, got H" + std::to_string(id));
 }
 
 std::string Heuristic::Describe(int id) {
@@ -102,21 +103,42 @@ int Heuristic::Act(const State& s, int self, Rng& rng) {
   const int lx = s.x[1 - self], ly = s.y[1 - self];
   if (id_ <= 7 && target_ < 0) {
     switch (id_) {
-      case 1: target_ = PickGoal(x, y, false, 0, rng); break;
-      case 2: target_ = PickGoal(x, y, true, 0, rng); break;
-      case 3: target_ = PickGoal(x, y, false, 1, rng); break;
-      case 4: target_ = PickGoal(x, y, true, 1, rng); break;
-      case 5: target_ = PickGoal(x, y, false, 2, rng); break;
-      case 6: target_ = PickGoal(x, y, true, 2, rng); break;
-      case 7: target_ = static_cast<int>(rng.Below(4)); break;
+      case 1:
+        target_ = PickGoal(x, y, false, 0, rng);
+        break;
+      case 2:
+        target_ = PickGoal(x, y, true, 0, rng);
+        break;
+      case 3:
+        target_ = PickGoal(x, y, false, 1, rng);
+        break;
+      case 4:
+        target_ = PickGoal(x, y, true, 1, rng);
+        break;
+      case 5:
+        target_ = PickGoal(x, y, false, 2, rng);
+        break;
+      case 6:
+        target_ = PickGoal(x, y, true, 2, rng);
+        break;
+      case 7:
+        target_ = static_cast<int>(rng.Below(4));
+        break;
     }
   }
   switch (id_) {
-    case 8: target_ = PickGoal(lx, ly, false, 0, rng); break;
-    case 9: target_ = PickGoal(lx, ly, false, 1, rng); break;
-    case 10: return MoveToward(x, y, lx, ly);
-    case 11: return static_cast<int>(rng.Below(kNumActions));
-    default: break;
+    case 8:
+      target_ = PickGoal(lx, ly, false, 0, rng);
+      break;
+    case 9:
+      target_ = PickGoal(lx, ly, false, 1, rng);
+      break;
+    case 10:
+      return MoveToward(x, y, lx, ly);
+    case 11:
+      return static_cast<int>(rng.Below(kNumActions));
+    default:
+      break;
   }
   return MoveToward(x, y, kGoals[target_].x, kGoals[target_].y);
 }

@@ -20,8 +20,8 @@ struct Goal {
   double reward;
 };
 // Corners in spec order: (0,0) 1.0, (4,4) 1.0, (0,4) 0.75, (4,0) 0.75.
-inline constexpr std::array<Goal, 4> kGoals = {
-    Goal{0, 0, 1.0}, Goal{4, 4, 1.0}, Goal{0, 4, 0.75}, Goal{4, 0, 0.75}};
+inline constexpr std::array<Goal, 4> kGoals = {Goal{0, 0, 1.0}, Goal{4, 4, 1.0}, Goal{0, 4, 0.75},
+                                               Goal{4, 0, 0.75}};
 
 struct State {
   std::array<int, 2> x{}, y{};

@@ -187,7 +187,8 @@ class Featurizer {
       if (!soup) {
         q[1] = 1;
       } else {
-        bool idle = L_.SoupIdle(*soup), ready = L_.SoupReady(*soup), cooking = L_.SoupCooking(*soup);
+        bool idle = L_.SoupIdle(*soup), ready = L_.SoupReady(*soup),
+             cooking = L_.SoupCooking(*soup);
         q[2] = (cooking || ready || (idle && soup->num_ingredients == 3)) ? 1 : 0;
         q[3] = cooking ? 1 : 0;
         q[4] = ready ? 1 : 0;
@@ -344,7 +345,9 @@ double Potential(const Layout& L, const State& s) {
     int k = L.pot_index(L.Cell(o.pos()));
     if (k >= 0) soup_in[k] = &o;
   }
-  auto items = [&](int k) { return soup_in[k] && L.SoupIdle(*soup_in[k]) ? soup_in[k]->num_ingredients : 0; };
+  auto items = [&](int k) {
+    return soup_in[k] && L.SoupIdle(*soup_in[k]) ? soup_in[k]->num_ingredients : 0;
+  };
 
   // 3. Idle soups: 3-item pots row-major, then partially filled pots in CPython set order.
   struct Idle {
@@ -370,7 +373,8 @@ double Potential(const Layout& L, const State& s) {
     idle[k].completion = b.recipe;
     idle[k].score = b.score;
   }
-  std::stable_sort(idle, idle + num_idle, [](const Idle& a, const Idle& b) { return a.score > b.score; });
+  std::stable_sort(idle, idle + num_idle,
+                   [](const Idle& a, const Idle& b) { return a.score > b.score; });
 
   // 4. Cooking then ready soups in pots, each with its value.
   const Object* busy[kMaxPots];
@@ -396,7 +400,9 @@ double Potential(const Layout& L, const State& s) {
     in_onion[i] = h == ObjKind::kOnion;
     in_empty[i] = h == ObjKind::kNone;
   }
-  auto cost_to = [&](int i, const Object& soup) -> int { return mp.TileCost(pose[i], L.Cell(soup.pos())); };
+  auto cost_to = [&](int i, const Object& soup) -> int {
+    return mp.TileCost(pose[i], L.Cell(soup.pos()));
+  };
 
   // 6. Soups in hand go to the nearest serving tile.
   for (int i = 0; i < s.num_players; ++i) {
@@ -414,7 +420,9 @@ double Potential(const Layout& L, const State& s) {
       int pd = cost_to(i, *busy[k]);
       double u = pd < kInf ? 1 : 0;
       double psv = P(MD) * std::max(L.order_value(busy[k]->recipe()), 1.0);
-      double pv = (P(std::max(L.SoupCookTime(*busy[k]) - busy[k]->cooking_tick, std::min(pd, MP))) * psv) * u;
+      double pv =
+          (P(std::max(L.SoupCookTime(*busy[k]) - busy[k]->cooking_tick, std::min(pd, MP))) * psv) *
+          u;
       if (pd < kInf && pv > bv) {
         best = k;
         bv = pv;

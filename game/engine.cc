@@ -30,10 +30,10 @@ namespace {
 
 // Pot classification of engine §5.3, computed once per step before the interact phase.
 struct PotTable {
-  int num_full = 0;       // cooking + ready + 3-items
+  int num_full = 0;  // cooking + ready + 3-items
   int num_ready = 0;
   int num_cooking = 0;
-  int num_partial = 0;    // 1- and 2-items
+  int num_partial = 0;  // 1- and 2-items
 };
 
 PotTable ClassifyPots(const Layout& L, const State& s) {
@@ -62,7 +62,8 @@ inline void Fire(StepResult& r, int player, Event e) { r.events[player] |= 1u <<
 
 class Interactor {
  public:
-  Interactor(const Layout& L, State& s, StepResult& r) : L_(L), s_(s), r_(r), pt_(ClassifyPots(L, s)) {
+  Interactor(const Layout& L, State& s, StepResult& r)
+      : L_(L), s_(s), r_(r), pt_(ClassifyPots(L, s)) {
     two_players_ = s.num_players == 2;
     all_pots_full_ = pt_.num_full == static_cast<int>(L.pots().size());
   }
@@ -158,7 +159,8 @@ class Interactor {
       bool tomato = g == ObjKind::kTomato;
       Fire(r_, i, tomato ? kPottingTomato : kPottingOnion);
       if (a == b) Fire(r_, i, tomato ? kOptimalTomatoPotting : kOptimalOnionPotting);
-      if (b > 0 && a == 0) Fire(r_, i, tomato ? kCatastrophicTomatoPotting : kCatastrophicOnionPotting);
+      if (b > 0 && a == 0)
+        Fire(r_, i, tomato ? kCatastrophicTomatoPotting : kCatastrophicOnionPotting);
       if (a > 0) Fire(r_, i, tomato ? kViableTomatoPotting : kViableOnionPotting);
       if (b == 0) Fire(r_, i, tomato ? kUselessTomatoPotting : kUselessOnionPotting);
     }
@@ -179,7 +181,8 @@ class Interactor {
       if (o.kind == ObjKind::kDish && L_.terrain(o.pos()) == Terrain::kCounter) return false;
     }
     int held_dishes = 0;
-    for (int k = 0; k < s_.num_players; ++k) held_dishes += s_.players[k].held.kind == ObjKind::kDish;
+    for (int k = 0; k < s_.num_players; ++k)
+      held_dishes += s_.players[k].held.kind == ObjKind::kDish;
     return held_dishes < pt_.num_ready + pt_.num_cooking + pt_.num_partial;
   }
   bool DishDropUseful(int i) const {
@@ -323,8 +326,8 @@ void ValidateJointAction(const Layout& L, const std::vector<int64_t>& actions) {
 void ValidateState(const Layout& L, const State& s) {
   auto where = [](Pos p) { return "[" + std::to_string(p.x) + ", " + std::to_string(p.y) + "]"; };
   if (s.num_players != L.num_players())
-    throw InputError("state has " + std::to_string(s.num_players) + " players, layout '" + L.name() +
-                     "' has " + std::to_string(L.num_players()));
+    throw InputError("state has " + std::to_string(s.num_players) + " players, layout '" +
+                     L.name() + "' has " + std::to_string(L.num_players()));
   if (s.timestep < 0) throw InputError("state.timestep must not be negative");
   auto check_soup = [&](const Object& o, const std::string& field) {
     if (o.kind != ObjKind::kSoup) return;
@@ -350,7 +353,8 @@ void ValidateState(const Layout& L, const State& s) {
   for (int i = 0; i < s.num_objects; ++i) {
     const Object& o = s.objects[i];
     std::string f = "state.objects[" + std::to_string(i) + "]";
-    if (!L.InBounds(o.x, o.y)) throw InputError(f + ".position " + where(o.pos()) + " is outside the grid");
+    if (!L.InBounds(o.x, o.y))
+      throw InputError(f + ".position " + where(o.pos()) + " is outside the grid");
     Terrain t = L.terrain(o.pos());
     if (o.kind == ObjKind::kSoup ? (t != Terrain::kCounter && t != Terrain::kPot)
                                  : t != Terrain::kCounter)
@@ -358,8 +362,7 @@ void ValidateState(const Layout& L, const State& s) {
                        (o.kind == ObjKind::kSoup ? " (soups lie on counters or pots)"
                                                  : " (items lie on counters only)"));
     for (int j = 0; j < i; ++j)
-      if (s.objects[j].pos() == o.pos())
-        throw InputError(f + ": two objects at " + where(o.pos()));
+      if (s.objects[j].pos() == o.pos()) throw InputError(f + ": two objects at " + where(o.pos()));
     check_soup(o, f);
   }
 }

@@ -8,7 +8,8 @@ namespace goat::overcooked {
 
 Env::Env(const Layout& layout, int horizon, const State* start)
     : layout_(layout), horizon_(horizon), start_(start ? *start : layout.start_state()) {
-  if (horizon <= 0) throw InputError("the horizon must be positive, got " + std::to_string(horizon));
+  if (horizon <= 0)
+    throw InputError("the horizon must be positive, got " + std::to_string(horizon));
   ValidateState(layout, start_);
   event_times_.resize(static_cast<size_t>(kNumEvents) * kMaxPlayers);
   Reset();

@@ -29,7 +29,9 @@ class Env {
   const std::array<double, kMaxPlayers>& sparse_by_agent() const { return sparse_by_agent_; }
   const std::array<double, kMaxPlayers>& shaped_by_agent() const { return shaped_by_agent_; }
   // Timesteps (of the state before the step) at which event e fired for player i.
-  const std::vector<int>& event_times(int e, int i) const { return event_times_[e * kMaxPlayers + i]; }
+  const std::vector<int>& event_times(int e, int i) const {
+    return event_times_[e * kMaxPlayers + i];
+  }
 
  private:
   const Layout& layout_;

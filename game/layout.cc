@@ -27,16 +27,31 @@ const char* ObjName(ObjKind k) {
   return "none";
 }
 
-const std::array<const char*, kNumEvents> kEventNames = {
-    "tomato_pickup",          "useful_tomato_pickup",       "tomato_drop",
-    "useful_tomato_drop",     "potting_tomato",             "onion_pickup",
-    "useful_onion_pickup",    "onion_drop",                 "useful_onion_drop",
-    "potting_onion",          "dish_pickup",                "useful_dish_pickup",
-    "dish_drop",              "useful_dish_drop",           "soup_pickup",
-    "soup_delivery",          "soup_drop",                  "optimal_onion_potting",
-    "optimal_tomato_potting", "viable_onion_potting",       "viable_tomato_potting",
-    "catastrophic_onion_potting", "catastrophic_tomato_potting", "useless_onion_potting",
-    "useless_tomato_potting"};
+const std::array<const char*, kNumEvents> kEventNames = {"tomato_pickup",
+                                                         "useful_tomato_pickup",
+                                                         "tomato_drop",
+                                                         "useful_tomato_drop",
+                                                         "potting_tomato",
+                                                         "onion_pickup",
+                                                         "useful_onion_pickup",
+                                                         "onion_drop",
+                                                         "useful_onion_drop",
+                                                         "potting_onion",
+                                                         "dish_pickup",
+                                                         "useful_dish_pickup",
+                                                         "dish_drop",
+                                                         "useful_dish_drop",
+                                                         "soup_pickup",
+                                                         "soup_delivery",
+                                                         "soup_drop",
+                                                         "optimal_onion_potting",
+                                                         "optimal_tomato_potting",
+                                                         "viable_onion_potting",
+                                                         "viable_tomato_potting",
+                                                         "catastrophic_onion_potting",
+                                                         "catastrophic_tomato_potting",
+                                                         "useless_onion_potting",
+                                                         "useless_tomato_potting"};
 
 int RecipeIndex(int onions, int tomatoes) {
   for (int r = 0; r < kNumRecipes; ++r)
@@ -95,12 +110,23 @@ class LayoutBuilder {
   Layout Build(std::string_view text) {
     Value doc = ParseLiteral(text, Syntax::kPython, source_);
     if (!doc.is_dict()) Fail(source_, &doc, "a layout file must hold one dictionary literal");
-    static const char* kKnown[] = {"grid",          "start_all_orders",    "start_bonus_orders",
-                                   "order_bonus",   "rew_shaping_params",  "old_dynamics",
-                                   "num_items_for_soup", "start_state",    "cook_time",
-                                   "delivery_reward", "recipe_values",     "recipe_times",
-                                   "onion_value",   "tomato_value",        "onion_time",
-                                   "tomato_time",   "max_num_ingredients"};
+    static const char* kKnown[] = {"grid",
+                                   "start_all_orders",
+                                   "start_bonus_orders",
+                                   "order_bonus",
+                                   "rew_shaping_params",
+                                   "old_dynamics",
+                                   "num_items_for_soup",
+                                   "start_state",
+                                   "cook_time",
+                                   "delivery_reward",
+                                   "recipe_values",
+                                   "recipe_times",
+                                   "onion_value",
+                                   "tomato_value",
+                                   "onion_time",
+                                   "tomato_time",
+                                   "max_num_ingredients"};
     for (const auto& [key, v] : doc.as_dict()) {
       bool known = false;
       for (const char* k : kKnown) known |= key == k;
@@ -228,8 +254,8 @@ class LayoutBuilder {
     for (int d = n + 1; d <= 9; ++d)
       if (digit_seen[d])
         Fail(source_, &grid,
-             "player digits must be 1..n without gaps; found " + std::to_string(d) +
-                 " but not " + std::to_string(n + 1));
+             "player digits must be 1..n without gaps; found " + std::to_string(d) + " but not " +
+                 std::to_string(n + 1));
     if (n > kMaxPlayers) Fail(source_, &grid, "too many players");
     for (int d = 1; d <= n; ++d) L.start_positions_.push_back(digit_pos[d]);
     if (L.dish_dispensers_.empty()) Fail(source_, &grid, "the grid has no dish dispenser 'D'");
@@ -250,7 +276,8 @@ class LayoutBuilder {
   }
 
   int ParseRecipe(const Value& v, const char* what) {
-    if (!v.is_dict()) Fail(source_, &v, std::string(what) + ": an order must be {\"ingredients\": [...]}");
+    if (!v.is_dict())
+      Fail(source_, &v, std::string(what) + ": an order must be {\"ingredients\": [...]}");
     const Value* ing = v.Find("ingredients");
     if (!ing || !ing->is_list() || v.as_dict().size() != 1)
       Fail(source_, &v, std::string(what) + ": an order must be {\"ingredients\": [...]}");
@@ -282,8 +309,10 @@ class LayoutBuilder {
       if (!v->is_list()) Fail(source_, v, "\"start_bonus_orders\" must be a list");
       for (const auto& o : v->as_list()) {
         int r = ParseRecipe(o, "start_bonus_orders");
-        if (!L.is_order(r)) Fail(source_, &o, "start_bonus_orders: a bonus order must also be an order");
-        if ((L.bonus_mask_ >> r) & 1u) Fail(source_, &o, "start_bonus_orders: duplicate bonus order");
+        if (!L.is_order(r))
+          Fail(source_, &o, "start_bonus_orders: a bonus order must also be an order");
+        if ((L.bonus_mask_ >> r) & 1u)
+          Fail(source_, &o, "start_bonus_orders: duplicate bonus order");
         L.bonus_mask_ |= 1u << r;
         L.bonus_orders_.push_back(r);
       }
@@ -302,7 +331,8 @@ class LayoutBuilder {
         if (L.is_order(r) && kRecipeOnions[r] + kRecipeTomatoes[r] != 3)
           Fail(source_, doc.Find("start_all_orders") ? doc.Find("start_all_orders") : &doc,
                "old dynamics need every order to have exactly 3 ingredients" +
-                   std::string(L.orders_.empty() ? " (an empty order list means all 9 recipes)" : ""));
+                   std::string(L.orders_.empty() ? " (an empty order list means all 9 recipes)"
+                                                 : ""));
   }
 
   void ParseShaping(const Value* v) {
@@ -323,7 +353,8 @@ class LayoutBuilder {
       bool found = false;
       for (auto& key : keys)
         if (k == key.name) {
-          if (!val.is_number()) Fail(source_, &val, "rew_shaping_params." + k + " must be a number");
+          if (!val.is_number())
+            Fail(source_, &val, "rew_shaping_params." + k + " must be a number");
           *key.field = val.as_number();
           found = true;
         }
@@ -346,7 +377,8 @@ class LayoutBuilder {
       const Value* v = doc.Find(key);
       if (!v || v->is_null()) return std::nullopt;
       if (!v->is_int() || v->as_int() < 0 || v->as_int() > 100000)
-        Fail(source_, v, std::string("\"") + key + "\" must be a whole number of ticks (0..100000)");
+        Fail(source_, v,
+             std::string("\"") + key + "\" must be a whole number of ticks (0..100000)");
       return static_cast<int>(v->as_int());
     };
     auto list = [&](const char* key, bool want_int) -> std::vector<double> {
@@ -363,7 +395,8 @@ class LayoutBuilder {
       }
       if (L.orders_.empty() || out.size() != L.orders_.size())
         Fail(source_, v,
-             std::string("\"") + key + "\" needs a non-empty start_all_orders of the same length (" +
+             std::string("\"") + key +
+                 "\" needs a non-empty start_all_orders of the same length (" +
                  std::to_string(out.size()) + " entries, " + std::to_string(L.orders_.size()) +
                  " orders)");
       return out;
@@ -384,9 +417,11 @@ class LayoutBuilder {
     if (onion_value.has_value() != tomato_value.has_value())
       Fail(source_, &doc, "\"onion_value\" and \"tomato_value\" must be given together");
     if ((delivery_reward.has_value() + has_values + onion_value.has_value()) > 1)
-      Fail(source_, &doc, "\"delivery_reward\", \"recipe_values\" and onion/tomato values are mutually exclusive");
+      Fail(source_, &doc,
+           "\"delivery_reward\", \"recipe_values\" and onion/tomato values are mutually exclusive");
     if ((cook_time.has_value() + has_times + onion_time.has_value()) > 1)
-      Fail(source_, &doc, "\"cook_time\", \"recipe_times\" and onion/tomato times are mutually exclusive");
+      Fail(source_, &doc,
+           "\"cook_time\", \"recipe_times\" and onion/tomato times are mutually exclusive");
     std::vector<double> values = list("recipe_values", false);
     std::vector<double> times = list("recipe_times", true);
     for (int r = 0; r < kNumRecipes; ++r) {
@@ -429,9 +464,9 @@ class LayoutBuilder {
     Value::List orders;
     if (const Value* v = doc.Find("start_all_orders"); v && v->is_list()) orders = v->as_list();
     cfg.emplace_back("all_orders", Value::MakeList(orders));
-    for (const char* key : {"cook_time", "delivery_reward", "recipe_values", "recipe_times",
-                            "onion_value", "tomato_value", "onion_time", "tomato_time",
-                            "max_num_ingredients"})
+    for (const char* key :
+         {"cook_time", "delivery_reward", "recipe_values", "recipe_times", "onion_value",
+          "tomato_value", "onion_time", "tomato_time", "max_num_ingredients"})
       if (const Value* v = doc.Find(key)) cfg.emplace_back(key, *v);
     L.recipe_config_ = Value::MakeDict(std::move(cfg));
   }
@@ -462,7 +497,8 @@ Layout Layout::Load(std::string_view name_or_path, const LayoutOptions& options)
   std::string arg(name_or_path);
   bool looks_like_path = arg.find('/') != std::string::npos || arg.ends_with(".layout");
   if (!looks_like_path) {
-    if (const char* text = BundledLayoutText(arg)) return FromText(text, arg, arg + ".layout", options);
+    if (const char* text = BundledLayoutText(arg))
+      return FromText(text, arg, arg + ".layout", options);
   }
   std::ifstream in(arg, std::ios::binary);
   if (!in) {

@@ -31,7 +31,7 @@ constexpr int kNoRecipe = 9;  // "EMPTY" in the best-completion search
 
 enum Action : uint8_t { kNorth = 0, kSouth = 1, kEast = 2, kWest = 3, kStay = 4, kInteract = 5 };
 inline constexpr std::array<const char*, kNumActions> kActionNames = {"NORTH", "SOUTH", "EAST",
-                                                                       "WEST",  "STAY",  "INTERACT"};
+                                                                      "WEST",  "STAY",  "INTERACT"};
 // Direction d in N, S, E, W order (engine §1).
 inline constexpr std::array<int, 4> kDx = {0, 0, 1, -1};
 inline constexpr std::array<int, 4> kDy = {-1, 1, 0, 0};
@@ -102,12 +102,10 @@ struct Object {
   uint8_t num_ingredients;  // soups: 0..3
   uint8_t tomato_bits;      // soups: bit k set = k-th added ingredient is a tomato
   uint8_t has_explicit_cook_time;
-  int32_t cooking_tick;       // soups: -1 = not started
+  int32_t cooking_tick;        // soups: -1 = not started
   int32_t explicit_cook_time;  // only from loaded JSON; dropped by every transition (engine §4.4)
 
-  static Object Item(ObjKind kind, Pos p) {
-    return Object{p.x, p.y, kind, 0, 0, 0, -1, 0};
-  }
+  static Object Item(ObjKind kind, Pos p) { return Object{p.x, p.y, kind, 0, 0, 0, -1, 0}; }
   Pos pos() const { return Pos{x, y}; }
   int tomatoes() const { return std::popcount(static_cast<unsigned>(tomato_bits)); }
   int onions() const { return num_ingredients - tomatoes(); }

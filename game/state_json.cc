@@ -19,7 +19,8 @@ const Value& Need(const Value& dict, const char* key, const std::string& field) 
   return *v;
 }
 
-void OnlyKeys(const Value& dict, std::initializer_list<const char*> keys, const std::string& field) {
+void OnlyKeys(const Value& dict, std::initializer_list<const char*> keys,
+              const std::string& field) {
   for (const auto& [k, v] : dict.as_dict()) {
     bool ok = false;
     for (const char* key : keys) ok |= k == key;
@@ -28,13 +29,14 @@ void OnlyKeys(const Value& dict, std::initializer_list<const char*> keys, const 
 }
 
 int64_t Int(const Value& v, const std::string& field, int64_t lo, int64_t hi) {
-  if (!v.is_int() && !(v.kind() == Value::Kind::kFloat && v.as_number() == static_cast<double>(
-                                                                             static_cast<int64_t>(v.as_number()))))
+  if (!v.is_int() && !(v.kind() == Value::Kind::kFloat &&
+                       v.as_number() == static_cast<double>(static_cast<int64_t>(v.as_number()))))
     Bad(field, v, std::string("expected an integer, got ") + Value::KindName(v.kind()));
   int64_t i = v.is_int() ? v.as_int() : static_cast<int64_t>(v.as_number());
   if (i < lo || i > hi)
-    Bad(field, v, "value " + std::to_string(i) + " is out of range [" + std::to_string(lo) + ", " +
-                      std::to_string(hi) + "]");
+    Bad(field, v,
+        "value " + std::to_string(i) + " is out of range [" + std::to_string(lo) + ", " +
+            std::to_string(hi) + "]");
   return i;
 }
 
@@ -88,9 +90,13 @@ Object ReadObject(const Layout& layout, const Value& v, const std::string& field
   const std::string& n = name.as_string();
   if (n == "onion" || n == "tomato" || n == "dish") {
     OnlyKeys(v, {"name", "position"}, field);
-    return Object::Item(n == "onion" ? ObjKind::kOnion : n == "tomato" ? ObjKind::kTomato : ObjKind::kDish, p);
+    return Object::Item(n == "onion"    ? ObjKind::kOnion
+                        : n == "tomato" ? ObjKind::kTomato
+                                        : ObjKind::kDish,
+                        p);
   }
-  if (n != "soup") Bad(field + ".name", name, "unknown object \"" + n + "\" (onion, tomato, dish, soup)");
+  if (n != "soup")
+    Bad(field + ".name", name, "unknown object \"" + n + "\" (onion, tomato, dish, soup)");
   OnlyKeys(v,
            {"name", "position", "ingredients", "_ingredients", "cooking_tick", "_cooking_tick",
             "is_idle", "is_cooking", "is_ready", "cook_time", "state"},
@@ -168,9 +174,7 @@ void AppendObject(std::string& out, const Layout& layout, const Object& o, State
   AppendPos(out, o.x, o.y);
   if (o.kind == ObjKind::kSoup) {
     bool idle = layout.SoupIdle(o), ready = layout.SoupReady(o), cooking = layout.SoupCooking(o);
-    auto ingredient = [&](int k) {
-      return (o.tomato_bits >> k) & 1u ? "tomato" : "onion";
-    };
+    auto ingredient = [&](int k) { return (o.tomato_bits >> k) & 1u ? "tomato" : "onion"; };
     if (format == StateFormat::kPackage) {
       out += ",\"_ingredients\":[";
       for (int k = 0; k < o.num_ingredients; ++k) {
@@ -259,9 +263,11 @@ State StateFromValue(const Layout& layout, const Value& v) {
     if (objs->as_list().size() > static_cast<size_t>(kMaxObjects))
       Bad("state.objects", *objs, "too many objects");
     for (size_t i = 0; i < objs->as_list().size(); ++i)
-      s.AppendObject(ReadObject(layout, objs->as_list()[i], "state.objects[" + std::to_string(i) + "]"));
+      s.AppendObject(
+          ReadObject(layout, objs->as_list()[i], "state.objects[" + std::to_string(i) + "]"));
   }
-  if (const Value* t = v.Find("timestep")) s.timestep = static_cast<int32_t>(Int(*t, "state.timestep", 0, 1 << 30));
+  if (const Value* t = v.Find("timestep"))
+    s.timestep = static_cast<int32_t>(Int(*t, "state.timestep", 0, 1 << 30));
   // Orders come from the layout (engine §4.3); the state's copies are only checked for form.
   if (const Value* o = v.Find("bonus_orders")) ReadOrders(*o, "state.bonus_orders");
   if (const Value* o = v.Find("all_orders")) ReadOrders(*o, "state.all_orders");

@@ -11,7 +11,8 @@
 namespace goat::overcooked {
 
 enum class StateFormat {
-  kPackage,  // to_dict(): players, objects (soups with _ingredients), bonus_orders, all_orders, timestep
+  kPackage,  // to_dict(): players, objects (soups with _ingredients), bonus_orders, all_orders,
+             // timestep
   kCompact,  // reference traces: timestep, players, objects (soups with ingredients)
 };
 

@@ -61,7 +61,8 @@ void ThreadPool::Worker(int index) {
     // Spin for the next job, then sleep.
     auto deadline = Clock::now() + std::chrono::microseconds(spin_us_);
     int k = 0;
-    while (generation_.load(std::memory_order_acquire) == seen && !stop_.load(std::memory_order_relaxed)) {
+    while (generation_.load(std::memory_order_acquire) == seen &&
+           !stop_.load(std::memory_order_relaxed)) {
       CpuRelax();
       if ((++k & 255) == 0 && Clock::now() > deadline) {
         std::unique_lock<std::mutex> lock(mu_);

@@ -19,9 +19,10 @@ using nlohmann::json;
 // Equality of what the recordings pin down: players, and objects as a set keyed by position.
 std::string Diff(const State& got, const State& want) {
   auto same = [](const Object& a, const Object& b) {
-    return a.kind == b.kind && (a.kind == ObjKind::kNone ||
-                                (a.x == b.x && a.y == b.y && a.num_ingredients == b.num_ingredients &&
-                                 a.tomato_bits == b.tomato_bits && a.cooking_tick == b.cooking_tick));
+    return a.kind == b.kind &&
+           (a.kind == ObjKind::kNone ||
+            (a.x == b.x && a.y == b.y && a.num_ingredients == b.num_ingredients &&
+             a.tomato_bits == b.tomato_bits && a.cooking_tick == b.cooking_tick));
   };
   for (int i = 0; i < got.num_players; ++i) {
     const Player &p = got.players[i], &q = want.players[i];
@@ -32,7 +33,8 @@ std::string Diff(const State& got, const State& want) {
   for (int i = 0; i < got.num_objects; ++i) {
     int j = want.FindObject(got.objects[i].pos());
     if (j < 0 || !same(got.objects[i], want.objects[j]))
-      return "object at [" + std::to_string(got.objects[i].x) + ", " + std::to_string(got.objects[i].y) + "]";
+      return "object at [" + std::to_string(got.objects[i].x) + ", " +
+             std::to_string(got.objects[i].y) + "]";
   }
   return "";
 }
@@ -49,12 +51,14 @@ TEST_P(HumanDataTest, ReplaysStepwiseAndChained) {
   const int n = g["n_steps"];
   ASSERT_EQ(g["states"].size(), static_cast<size_t>(n));
   std::vector<State> states;
-  for (const auto& s : g["states"]) states.push_back(StateFromValue(L, ParseLiteral(s.dump(), Syntax::kJson, "state")));
+  for (const auto& s : g["states"])
+    states.push_back(StateFromValue(L, ParseLiteral(s.dump(), Syntax::kJson, "state")));
   State chained = states[0];
   double engine_total = 0, recorded_total = 0;
   int reward_steps = 0;
   for (int k = 0; k + 1 < n; ++k) {
-    uint8_t ja[2] = {g["joint_actions"][k][0].get<uint8_t>(), g["joint_actions"][k][1].get<uint8_t>()};
+    uint8_t ja[2] = {g["joint_actions"][k][0].get<uint8_t>(),
+                     g["joint_actions"][k][1].get<uint8_t>()};
     StepResult r;
     State next = Step(L, states[k], ja, r);
     ASSERT_EQ(Diff(next, states[k + 1]), "") << "stepwise, step " << k;
@@ -67,7 +71,8 @@ TEST_P(HumanDataTest, ReplaysStepwiseAndChained) {
     if (g["year"] == 2020) {
       ASSERT_EQ(engine, recorded) << "2020 rewards equal the engine's, step " << k;
     } else {
-      ASSERT_EQ(recorded, engine * 0.25) << "2019 rewards are a quarter of the engine's, step " << k;
+      ASSERT_EQ(recorded, engine * 0.25)
+          << "2019 rewards are a quarter of the engine's, step " << k;
     }
     engine_total += engine;
     recorded_total += recorded;
@@ -78,7 +83,8 @@ TEST_P(HumanDataTest, ReplaysStepwiseAndChained) {
               std::filesystem::path(GetParam()).filename().c_str(), n, reward_steps, engine_total);
 }
 
-INSTANTIATE_TEST_SUITE_P(Human, HumanDataTest, ::testing::ValuesIn(ListFiles(DataPath("human"), ".jsonl.gz")),
+INSTANTIATE_TEST_SUITE_P(Human, HumanDataTest,
+                         ::testing::ValuesIn(ListFiles(DataPath("human"), ".jsonl.gz")),
                          [](const auto& p) { return FileTestName(p.param); });
 
 }  // namespace

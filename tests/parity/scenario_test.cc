@@ -47,8 +47,10 @@ TEST(ScenarioTest, AllOutcomesMatch) {
       StepResult res;
       State next = Step(L, s, ja, res);
       std::string d = JsonDiff(CompactState(L, next), o["next_state"], "next_state");
-      if (d.empty()) d = JsonDiff(PerAgent(res.sparse, 2), o["sparse_r_by_agent"], "sparse_r_by_agent");
-      if (d.empty()) d = JsonDiff(PerAgent(res.shaped, 2), o["shaped_r_by_agent"], "shaped_r_by_agent");
+      if (d.empty())
+        d = JsonDiff(PerAgent(res.sparse, 2), o["sparse_r_by_agent"], "sparse_r_by_agent");
+      if (d.empty())
+        d = JsonDiff(PerAgent(res.shaped, 2), o["shaped_r_by_agent"], "shaped_r_by_agent");
       if (d.empty()) d = JsonDiff(EventsJson(res, 2), o["events"], "events");
       ASSERT_EQ(d, "") << ctx << " joint action " << o["joint_action"];
       // Step is pure: the input state is untouched.

@@ -83,12 +83,16 @@ TEST_P(TrajectoryTest, ChainedReplayMatchesEveryStep) {
       horizon = r["horizon"];
       env.emplace(*layout, horizon);
       // The recorded start state is the engine's standard start state.
-      ASSERT_EQ(JsonDiff(CompactState(*layout, layout->start_state()), r["start_state"], "start_state"), "");
+      ASSERT_EQ(
+          JsonDiff(CompactState(*layout, layout->start_state()), r["start_state"], "start_state"),
+          "");
       // Reading the recorded form gives the same state back.
       State parsed = StateFromJson(*layout, r["start_state"].dump(), "start_state");
       ASSERT_TRUE(parsed == layout->start_state());
       if (r.contains("start_encodings")) {
-        ASSERT_EQ(CompareEncodings(*layout, env->state(), horizon, r["start_encodings"], "lossless", &counts), "")
+        ASSERT_EQ(CompareEncodings(*layout, env->state(), horizon, r["start_encodings"], "lossless",
+                                   &counts),
+                  "")
             << "start encodings, episode " << r["ep"];
       }
       total_sparse = 0;
@@ -104,8 +108,10 @@ TEST_P(TrajectoryTest, ChainedReplayMatchesEveryStep) {
       ++steps;
       std::string ctx = "episode " + r["ep"].dump() + " t " + r["t"].dump();
       std::string d = JsonDiff(CompactState(*layout, env->state()), r["state"], "state");
-      if (d.empty()) d = JsonDiff(PerAgent(res.sparse, n), r["sparse_r_by_agent"], "sparse_r_by_agent");
-      if (d.empty()) d = JsonDiff(PerAgent(res.shaped, n), r["shaped_r_by_agent"], "shaped_r_by_agent");
+      if (d.empty())
+        d = JsonDiff(PerAgent(res.sparse, n), r["sparse_r_by_agent"], "sparse_r_by_agent");
+      if (d.empty())
+        d = JsonDiff(PerAgent(res.shaped, n), r["shaped_r_by_agent"], "shaped_r_by_agent");
       if (d.empty()) d = JsonDiff(EventsJson(res, n), r["events"], "events");
       if (d.empty() && r.contains("encodings") && !r["encodings"].is_null())
         d = CompareEncodings(*layout, env->state(), horizon, r["encodings"], "lossless", &counts);
@@ -119,8 +125,11 @@ TEST_P(TrajectoryTest, ChainedReplayMatchesEveryStep) {
       EXPECT_EQ(env->state().timestep, r["final_timestep"].get<int>());
       EXPECT_EQ(total_sparse, r["total_sparse"].get<double>());
       EXPECT_EQ(env->total_sparse(), r["total_sparse"].get<double>());
-      EXPECT_EQ(JsonDiff(PerAgent(total_shaped, layout->num_players()), r["total_shaped_by_agent"]), "");
-      EXPECT_EQ(JsonDiff(PerAgent(env->shaped_by_agent(), layout->num_players()), r["total_shaped_by_agent"]), "");
+      EXPECT_EQ(JsonDiff(PerAgent(total_shaped, layout->num_players()), r["total_shaped_by_agent"]),
+                "");
+      EXPECT_EQ(JsonDiff(PerAgent(env->shaped_by_agent(), layout->num_players()),
+                         r["total_shaped_by_agent"]),
+                "");
       // A done environment refuses further steps.
       uint8_t stay[kMaxPlayers] = {4, 4, 4, 4, 4, 4, 4, 4, 4};
       EXPECT_THROW(env->Step(stay), InputError);
@@ -129,14 +138,16 @@ TEST_P(TrajectoryTest, ChainedReplayMatchesEveryStep) {
   EXPECT_GT(episodes, 0);
   EXPECT_EQ(steps, episodes * 400);
   RecordProperty("steps", steps);
-  std::printf("  %s: %d episodes, %d steps; encodings checked: lossless %ld, featurize %ld, "
-              "counter-goals %ld, phi %ld\n",
-              std::filesystem::path(GetParam()).filename().c_str(), episodes, steps, counts.lossless,
-              counts.featurize, counts.counter_goals, counts.phi);
+  std::printf(
+      "  %s: %d episodes, %d steps; encodings checked: lossless %ld, featurize %ld, "
+      "counter-goals %ld, phi %ld\n",
+      std::filesystem::path(GetParam()).filename().c_str(), episodes, steps, counts.lossless,
+      counts.featurize, counts.counter_goals, counts.phi);
 }
 
 INSTANTIATE_TEST_SUITE_P(Reference, TrajectoryTest,
-                         ::testing::ValuesIn(ListFiles(DataPath("reference/trajectories"), ".jsonl.gz")),
+                         ::testing::ValuesIn(ListFiles(DataPath("reference/trajectories"),
+                                                       ".jsonl.gz")),
                          [](const auto& p) { return FileTestName(p.param); });
 
 TEST(TrajectoryFiles, AllTwentyTwoPresent) {

@@ -27,8 +27,9 @@ nlohmann::json PerAgent(const std::array<double, kMaxPlayers>& v, int n) {
   return j;
 }
 
-std::string CompareEncodings(const Layout& L, const State& s, int horizon, const nlohmann::json& ref,
-                             const std::string& lossless_key, EncodingCounts* counts) {
+std::string CompareEncodings(const Layout& L, const State& s, int horizon,
+                             const nlohmann::json& ref, const std::string& lossless_key,
+                             EncodingCounts* counts) {
   const int n = L.num_players();
   if (ref.contains(lossless_key) && !ref[lossless_key].is_null()) {
     const size_t per = LosslessSize(L);
@@ -45,9 +46,9 @@ std::string CompareEncodings(const Layout& L, const State& s, int horizon, const
       for (size_t k = 0; k < per; ++k) {
         if (both[i * per + k] != data[k].get<int>() || single[k] != both[i * per + k]) {
           size_t x = k / (L.height() * 26), y = (k / 26) % L.height(), c = k % 26;
-          return "lossless[" + std::to_string(i) + "] x=" + std::to_string(x) + " y=" + std::to_string(y) +
-                 " channel " + std::to_string(c) + ": got " + std::to_string(both[i * per + k]) + ", want " +
-                 data[k].dump();
+          return "lossless[" + std::to_string(i) + "] x=" + std::to_string(x) +
+                 " y=" + std::to_string(y) + " channel " + std::to_string(c) + ": got " +
+                 std::to_string(both[i * per + k]) + ", want " + data[k].dump();
         }
       }
     }

@@ -8,7 +8,9 @@
 
 namespace goat::testing {
 
-std::string DataPath(const std::string& relative) { return std::string(GOAT_TEST_DATA_DIR) + "/" + relative; }
+std::string DataPath(const std::string& relative) {
+  return std::string(GOAT_TEST_DATA_DIR) + "/" + relative;
+}
 
 std::vector<nlohmann::json> ReadJsonLines(const std::string& path) {
   gzFile f = gzopen(path.c_str(), "rb");
@@ -41,14 +43,16 @@ std::vector<std::string> ListFiles(const std::string& dir, const std::string& su
   std::vector<std::string> out;
   for (const auto& e : std::filesystem::directory_iterator(dir)) {
     std::string p = e.path().string();
-    if (p.size() >= suffix.size() && p.compare(p.size() - suffix.size(), suffix.size(), suffix) == 0)
+    if (p.size() >= suffix.size() &&
+        p.compare(p.size() - suffix.size(), suffix.size(), suffix) == 0)
       out.push_back(p);
   }
   std::sort(out.begin(), out.end());
   return out;
 }
 
-std::string JsonDiff(const nlohmann::json& got, const nlohmann::json& want, const std::string& path) {
+std::string JsonDiff(const nlohmann::json& got, const nlohmann::json& want,
+                     const std::string& path) {
   auto show = [](const nlohmann::json& j) {
     std::string s = j.dump();
     return s.size() > 200 ? s.substr(0, 197) + "..." : s;
@@ -70,8 +74,8 @@ std::string JsonDiff(const nlohmann::json& got, const nlohmann::json& want, cons
   }
   if (want.is_array()) {
     if (got.size() != want.size())
-      return path + ": " + std::to_string(got.size()) + " elements, want " + std::to_string(want.size()) +
-             " (got " + show(got) + ", want " + show(want) + ")";
+      return path + ": " + std::to_string(got.size()) + " elements, want " +
+             std::to_string(want.size()) + " (got " + show(got) + ", want " + show(want) + ")";
     for (size_t i = 0; i < want.size(); ++i) {
       std::string d = JsonDiff(got[i], want[i], path + "[" + std::to_string(i) + "]");
       if (!d.empty()) return d;

@@ -15,6 +15,7 @@ std::string FileTestName(const std::string& path);
 std::vector<std::string> ListFiles(const std::string& dir, const std::string& suffix);
 // The first difference between two JSON values as "path: got X, want Y", or "" if equal.
 // Numbers compare by value (20 == 20.0); key order is ignored, list order is not.
-std::string JsonDiff(const nlohmann::json& got, const nlohmann::json& want, const std::string& path = "");
+std::string JsonDiff(const nlohmann::json& got, const nlohmann::json& want,
+                     const std::string& path = "");
 
 }  // namespace goat::testing

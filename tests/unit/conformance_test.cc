@@ -18,7 +18,9 @@ struct Case {
   std::string layout;
   bool old_dynamics;
 };
-void PrintTo(const Case& c, std::ostream* os) { *os << c.layout << (c.old_dynamics ? " (old dynamics)" : ""); }
+void PrintTo(const Case& c, std::ostream* os) {
+  *os << c.layout << (c.old_dynamics ? " (old dynamics)" : "");
+}
 
 std::vector<Case> Cases() {
   std::vector<Case> out;
@@ -87,7 +89,8 @@ uint64_t Play(const Layout& L, uint64_t seed, int steps, bool check) {
   uint64_t digest = 0;
   for (int t = 0; t < steps; ++t) {
     uint8_t a[kMaxPlayers];
-    for (int i = 0; i < n; ++i) a[i] = static_cast<uint8_t>(rng.Below(3) == 0 ? uint32_t{kInteract} : rng.Below(6));
+    for (int i = 0; i < n; ++i)
+      a[i] = static_cast<uint8_t>(rng.Below(3) == 0 ? uint32_t{kInteract} : rng.Below(6));
     StepResult r;
     State next = Step(L, s, a, r);
     std::string json = StateToJson(L, next);

@@ -14,18 +14,18 @@ namespace {
 State Make(const Layout& L, const std::string& json) { return StateFromJson(L, json, "test"); }
 
 std::string P(int x, int y, const char* dir, const char* held = "null") {
-  return "{\"position\":[" + std::to_string(x) + "," + std::to_string(y) + "],\"orientation\":" + dir +
-         ",\"held_object\":" + held + "}";
+  return "{\"position\":[" + std::to_string(x) + "," + std::to_string(y) +
+         "],\"orientation\":" + dir + ",\"held_object\":" + held + "}";
 }
 constexpr const char* N = "[0,-1]";
 constexpr const char* S = "[0,1]";
 constexpr const char* E = "[1,0]";
 constexpr const char* W = "[-1,0]";
 
-State Two(const Layout& L, const std::string& p0, const std::string& p1, const std::string& objects = "[]",
-          int t = 0) {
-  return Make(L, "{\"timestep\":" + std::to_string(t) + ",\"players\":[" + p0 + "," + p1 + "],\"objects\":" +
-                     objects + "}");
+State Two(const Layout& L, const std::string& p0, const std::string& p1,
+          const std::string& objects = "[]", int t = 0) {
+  return Make(L, "{\"timestep\":" + std::to_string(t) + ",\"players\":[" + p0 + "," + p1 +
+                     "],\"objects\":" + objects + "}");
 }
 
 State Do(const Layout& L, const State& s, uint8_t a0, uint8_t a1, StepResult* r = nullptr) {
@@ -91,7 +91,9 @@ TEST(Engine, PottingStartingAndCookingNewDynamics) {
 
 TEST(Engine, OldDynamicsAutoStartOnlyWithThree) {
   Layout L = Layout::Load("cramped_room", LayoutOptions{true});
-  std::string pot2 = "[{\"name\":\"soup\",\"position\":[2,0],\"ingredients\":[\"onion\",\"onion\"],\"cooking_tick\":-1}]";
+  std::string pot2 =
+      "[{\"name\":\"soup\",\"position\":[2,0],\"ingredients\":[\"onion\",\"onion\"],\"cooking_"
+      "tick\":-1}]";
   State s = Two(L, P(2, 1, N), P(3, 2, S), pot2);
   State a = Do(L, s, kInteract, kStay);  // empty hand on a pot: nothing in old dynamics
   EXPECT_EQ(a.objects[0].cooking_tick, -1);
@@ -104,13 +106,16 @@ TEST(Engine, OldDynamicsAutoStartOnlyWithThree) {
 TEST(Engine, DeliveringANonOrderSoupPaysNothingButFires) {
   Layout L = Layout::Load("cramped_room");
   // Serving tile (3,3) is south of (3,2).
-  std::string soup = "{\"name\":\"soup\",\"position\":[3,2],\"ingredients\":[\"onion\"],\"cooking_tick\":20}";
+  std::string soup =
+      "{\"name\":\"soup\",\"position\":[3,2],\"ingredients\":[\"onion\"],\"cooking_tick\":20}";
   StepResult r;
   State s = Do(L, Two(L, P(1, 1, N), P(3, 2, S, soup.c_str())), kStay, kInteract, &r);
   EXPECT_EQ(r.sparse[1], 0);
   EXPECT_TRUE(r.events[1] & (1u << kSoupDelivery));
   EXPECT_EQ(s.players[1].held.kind, ObjKind::kNone);
-  std::string good = "{\"name\":\"soup\",\"position\":[3,2],\"ingredients\":[\"onion\",\"onion\",\"onion\"],\"cooking_tick\":20}";
+  std::string good =
+      "{\"name\":\"soup\",\"position\":[3,2],\"ingredients\":[\"onion\",\"onion\",\"onion\"],"
+      "\"cooking_tick\":20}";
   Do(L, Two(L, P(1, 1, N), P(3, 2, S, good.c_str())), kStay, kInteract, &r);
   EXPECT_EQ(r.sparse[1], 20);
 }
@@ -128,7 +133,8 @@ TEST(Engine, TomatoDispenserFiresNoEvent) {
             Terrain::kTomatoDispenser)
           continue;
         State s = s0;
-        int other = s.players[1].pos() == Pos{static_cast<uint8_t>(x), static_cast<uint8_t>(y)} ? 0 : 1;
+        int other =
+            s.players[1].pos() == Pos{static_cast<uint8_t>(x), static_cast<uint8_t>(y)} ? 0 : 1;
         s.players[1 - other].x = static_cast<uint8_t>(x);
         s.players[1 - other].y = static_cast<uint8_t>(y);
         s.players[1 - other].dir = static_cast<uint8_t>(d);
@@ -184,7 +190,8 @@ TEST(StateJson, PackageFormRoundTripsExactly) {
   for (const auto& r : recs) {
     if (r["type"] == "layout") {
       layouts.emplace(r["layout_index"].get<int>(),
-                      Layout::Load(r["layout_name"].get<std::string>(), LayoutOptions{r["old_dynamics"].get<bool>()}));
+                      Layout::Load(r["layout_name"].get<std::string>(),
+                                   LayoutOptions{r["old_dynamics"].get<bool>()}));
       continue;
     }
     const Layout& L = layouts.at(r["layout_index"].get<int>());
@@ -227,7 +234,8 @@ TEST(StateJson, ToDictSchema) {
 TEST(StateJson, ExplicitCookTimeIsDroppedByATransition) {
   Layout L = Layout::Load("cramped_room");
   State s = Two(L, P(1, 1, N), P(3, 1, N),
-                "[{\"name\":\"soup\",\"position\":[2,0],\"ingredients\":[\"onion\"],\"cooking_tick\":5,\"cook_time\":5}]");
+                "[{\"name\":\"soup\",\"position\":[2,0],\"ingredients\":[\"onion\"],\"cooking_"
+                "tick\":5,\"cook_time\":5}]");
   EXPECT_TRUE(L.SoupReady(s.objects[0]));  // explicit cook time 5
   State n = Do(L, s, kStay, kStay);
   EXPECT_FALSE(n.objects[0].has_explicit_cook_time);

@@ -62,7 +62,7 @@ TEST(EnvBatch, MatchesSequentialSteppingOnAnyThreadCount) {
     o.done.resize(envs);
     o.events.resize(envs * 2);
     BatchBuffers b{o.lossless.data(), o.feat.data(), o.sparse.data(), o.shaped.data(),
-                   o.events.data(), o.done.data(), o.ep.data()};
+                   o.events.data(),   o.done.data(), o.ep.data()};
     batch.Reset(b);
     std::vector<Out> trace;
     for (int t = 0; t < steps; ++t) {
@@ -94,7 +94,8 @@ TEST(EnvBatch, MatchesSequentialSteppingOnAnyThreadCount) {
       }
       EncodeLosslessBoth(L, states[e], horizon, lossless.data());
       Featurize(L, states[e], FeatureMode::kDefault, feat.data());
-      ASSERT_TRUE(std::equal(lossless.begin(), lossless.end(), one[t].lossless.begin() + e * lossless.size()));
+      ASSERT_TRUE(std::equal(lossless.begin(), lossless.end(),
+                             one[t].lossless.begin() + e * lossless.size()));
       ASSERT_TRUE(std::equal(feat.begin(), feat.end(), one[t].feat.begin() + e * feat.size()));
     }
     ASSERT_EQ(one[t].lossless, two[t].lossless);

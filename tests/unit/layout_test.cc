@@ -86,7 +86,8 @@ TEST(Layouts, LoadByPathAndName) {
     Layout::Load("no_such_layout");
     FAIL();
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("not found; known layouts: asymmetric_advantages"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("not found; known layouts: asymmetric_advantages"),
+              std::string::npos);
   }
   EXPECT_THROW(Layout::Load("/nonexistent/x.layout"), InputError);
 }

@@ -10,8 +10,9 @@ namespace goat {
 namespace {
 
 TEST(Literal, ParsesJson) {
-  Value v = ParseLiteral(R"({"a": [1, -2, 3.5, 1e3], "b": {"c": null, "d": true}, "s": "x\"\u00e9"})",
-                         Syntax::kJson, "t");
+  Value v =
+      ParseLiteral(R"({"a": [1, -2, 3.5, 1e3], "b": {"c": null, "d": true}, "s": "x\"\u00e9"})",
+                   Syntax::kJson, "t");
   ASSERT_TRUE(v.is_dict());
   EXPECT_EQ(v.Find("a")->as_list()[1].as_int(), -2);
   EXPECT_DOUBLE_EQ(v.Find("a")->as_list()[2].as_number(), 3.5);
@@ -22,7 +23,8 @@ TEST(Literal, ParsesJson) {
 
 TEST(Literal, ParsesPythonLayoutSyntax) {
   Value v = ParseLiteral(
-      "{\n\t'grid': \"\"\"XX\n   X1\"\"\",  # comment\n \"o\": float('inf'), 'n': None, 't': (True, False,),\n}",
+      "{\n\t'grid': \"\"\"XX\n   X1\"\"\",  # comment\n \"o\": float('inf'), 'n': None, 't': "
+      "(True, False,),\n}",
       Syntax::kPython, "t");
   EXPECT_EQ(v.Find("grid")->as_string(), "XX\n   X1");
   EXPECT_TRUE(std::isinf(v.Find("o")->as_number()));
@@ -31,8 +33,9 @@ TEST(Literal, ParsesPythonLayoutSyntax) {
 }
 
 TEST(Literal, JsonIsStrict) {
-  for (const char* bad : {"{'a': 1}", "[1, 2,]", "{\"a\": None}", "[01]", "[1.]", "{\"a\" 1}", "[1 2]", "\"abc",
-                          "[", "{", "", "nul", "[1]x", "{\"a\": 1, \"a\": 2}", "\"\\q\"", "\"\\ud800\""})
+  for (const char* bad :
+       {"{'a': 1}", "[1, 2,]", "{\"a\": None}", "[01]", "[1.]", "{\"a\" 1}", "[1 2]", "\"abc", "[",
+        "{", "", "nul", "[1]x", "{\"a\": 1, \"a\": 2}", "\"\\q\"", "\"\\ud800\""})
     EXPECT_THROW(ParseLiteral(bad, Syntax::kJson, "t"), InputError) << bad;
 }
 

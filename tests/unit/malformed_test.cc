@@ -17,10 +17,13 @@ struct Bad {
 };
 
 std::string G(const std::string& grid, const std::string& extra = "") {
-  return "{\n    \"grid\": \"\"\"" + grid + "\"\"\",\n    \"start_bonus_orders\": []" + extra + "\n}";
+  return "{\n    \"grid\": \"\"\"" + grid + "\"\"\",\n    \"start_bonus_orders\": []" + extra +
+         "\n}";
 }
-const std::string kGrid = "XXPXX\n                O  2O\n                X1  X\n                XDXSX";
-const std::string kOrders = ",\n    \"start_all_orders\": [{\"ingredients\": [\"onion\", \"onion\", \"onion\"]}]";
+const std::string kGrid =
+    "XXPXX\n                O  2O\n                X1  X\n                XDXSX";
+const std::string kOrders =
+    ",\n    \"start_all_orders\": [{\"ingredients\": [\"onion\", \"onion\", \"onion\"]}]";
 
 std::vector<Bad> BadLayouts() {
   return {
@@ -34,8 +37,10 @@ std::vector<Bad> BadLayouts() {
       {"unknown key", G(kGrid, ",\n    \"colour\": 3"), "unknown key \"colour\""},
       {"unknown symbol", G("XXPXX\nO  2O\nX1 QX\nXDXSX"), "unknown symbol 'Q'"},
       {"ragged rows", G("XXPXX\nO  2O\nX1 X\nXDXSX"), "all rows must have equal length"},
-      {"edge spaces are stripped (left)", G("XXPXX\n   2O\nX1  X\nXDXSX"), "all rows must have equal length"},
-      {"edge spaces are stripped (right)", G("XXPXX\nO  2 \nX1  X\nXDXSX"), "all rows must have equal length"},
+      {"edge spaces are stripped (left)", G("XXPXX\n   2O\nX1  X\nXDXSX"),
+       "all rows must have equal length"},
+      {"edge spaces are stripped (right)", G("XXPXX\nO  2 \nX1  X\nXDXSX"),
+       "all rows must have equal length"},
       {"open border top", G("XX XX\nO  2O\nX1  X\nXDXSX"), "outer border"},
       {"open border bottom", G("XXPXX\nO  2O\nX1  X\nXD SX"), "outer border"},
       {"digit on border", G("XXPX1\nO  2O\nX   X\nXDXSX"), "outer border"},
@@ -48,39 +53,90 @@ std::vector<Bad> BadLayouts() {
       {"no ingredient dispenser", G("XXPXX\nX  2X\nX1  X\nXDXSX"), "no onion 'O' or tomato 'T'"},
       {"too many pots", G("XPPPPPX\nO  2  O\nX1    X\nXDXSXXX"), "at most 4"},
       {"orders not a list", G(kGrid, ",\n    \"start_all_orders\": 3"), "must be a list"},
-      {"order not a dict", G(kGrid, ",\n    \"start_all_orders\": [\"onion\"]"), "an order must be"},
-      {"order extra key", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": [\"onion\"], \"x\": 1}]"), "an order must be"},
-      {"bad ingredient", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": [\"garlic\"]}]"), "\"onion\" or \"tomato\""},
-      {"four ingredients", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": [\"onion\",\"onion\",\"onion\",\"onion\"]}]"), "1 to 3 ingredients"},
-      {"empty recipe", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": []}]"), "1 to 3 ingredients"},
-      {"bonus not an order", "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"start_bonus_orders\": [{\"ingredients\": [\"tomato\"]}]}", "must also be an order"},
-      {"duplicate bonus", "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"start_bonus_orders\": [{\"ingredients\": [\"onion\",\"onion\",\"onion\"]}, {\"ingredients\": [\"onion\",\"onion\",\"onion\"]}]}", "duplicate bonus"},
-      {"order_bonus string", G(kGrid, ",\n    \"order_bonus\": \"two\""), "\"order_bonus\" must be a number"},
+      {"order not a dict", G(kGrid, ",\n    \"start_all_orders\": [\"onion\"]"),
+       "an order must be"},
+      {"order extra key",
+       G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": [\"onion\"], \"x\": 1}]"),
+       "an order must be"},
+      {"bad ingredient", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": [\"garlic\"]}]"),
+       "\"onion\" or \"tomato\""},
+      {"four ingredients",
+       G(kGrid,
+         ",\n    \"start_all_orders\": [{\"ingredients\": "
+         "[\"onion\",\"onion\",\"onion\",\"onion\"]}]"),
+       "1 to 3 ingredients"},
+      {"empty recipe", G(kGrid, ",\n    \"start_all_orders\": [{\"ingredients\": []}]"),
+       "1 to 3 ingredients"},
+      {"bonus not an order",
+       "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders +
+           ", \"start_bonus_orders\": [{\"ingredients\": [\"tomato\"]}]}",
+       "must also be an order"},
+      {"duplicate bonus",
+       "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders +
+           ", \"start_bonus_orders\": [{\"ingredients\": [\"onion\",\"onion\",\"onion\"]}, "
+           "{\"ingredients\": [\"onion\",\"onion\",\"onion\"]}]}",
+       "duplicate bonus"},
+      {"order_bonus string", G(kGrid, ",\n    \"order_bonus\": \"two\""),
+       "\"order_bonus\" must be a number"},
       {"old_dynamics not bool", G(kGrid, ",\n    \"old_dynamics\": 1"), "True or False"},
-      {"old dynamics with short order", G(kGrid, ",\n    \"old_dynamics\": True,\n    \"start_all_orders\": [{\"ingredients\": [\"onion\"]}]"), "exactly 3 ingredients"},
+      {"old dynamics with short order",
+       G(kGrid,
+         ",\n    \"old_dynamics\": True,\n    \"start_all_orders\": [{\"ingredients\": "
+         "[\"onion\"]}]"),
+       "exactly 3 ingredients"},
       {"shaping not a dict", G(kGrid, ",\n    \"rew_shaping_params\": [1]"), "dictionary or None"},
-      {"shaping missing key", G(kGrid, ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": 3}"), "missing key \"DISH_PICKUP_REWARD\""},
-      {"shaping unknown key", G(kGrid, ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": 3, \"DISH_PICKUP_REWARD\": 3, \"SOUP_PICKUP_REWARD\": 5, \"BONUS\": 1}"), "unknown key \"BONUS\""},
-      {"shaping not a number", G(kGrid, ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": \"3\", \"DISH_PICKUP_REWARD\": 3, \"SOUP_PICKUP_REWARD\": 5}"), "must be a number"},
+      {"shaping missing key",
+       G(kGrid, ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": 3}"),
+       "missing key \"DISH_PICKUP_REWARD\""},
+      {"shaping unknown key",
+       G(kGrid,
+         ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": 3, \"DISH_PICKUP_REWARD\": 3, "
+         "\"SOUP_PICKUP_REWARD\": 5, \"BONUS\": 1}"),
+       "unknown key \"BONUS\""},
+      {"shaping not a number",
+       G(kGrid,
+         ",\n    \"rew_shaping_params\": {\"PLACEMENT_IN_POT_REW\": \"3\", \"DISH_PICKUP_REWARD\": "
+         "3, \"SOUP_PICKUP_REWARD\": 5}"),
+       "must be a number"},
       {"onion_time alone", G(kGrid, ",\n    \"onion_time\": 5"), "given together"},
       {"onion_value alone", G(kGrid, ",\n    \"onion_value\": 5"), "given together"},
-      {"two value sources", G(kGrid, ",\n    \"delivery_reward\": 5, \"onion_value\": 1, \"tomato_value\": 2"), "mutually exclusive"},
-      {"two time sources", G(kGrid, ",\n    \"cook_time\": 5, \"onion_time\": 1, \"tomato_time\": 2"), "mutually exclusive"},
-      {"recipe_values without orders", G(kGrid, ",\n    \"recipe_values\": [1]"), "non-empty start_all_orders"},
-      {"recipe_values wrong length", "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"recipe_values\": [1, 2]}", "same length"},
-      {"recipe_times not ints", "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"recipe_times\": [1.5]}", "whole numbers"},
+      {"two value sources",
+       G(kGrid, ",\n    \"delivery_reward\": 5, \"onion_value\": 1, \"tomato_value\": 2"),
+       "mutually exclusive"},
+      {"two time sources",
+       G(kGrid, ",\n    \"cook_time\": 5, \"onion_time\": 1, \"tomato_time\": 2"),
+       "mutually exclusive"},
+      {"recipe_values without orders", G(kGrid, ",\n    \"recipe_values\": [1]"),
+       "non-empty start_all_orders"},
+      {"recipe_values wrong length",
+       "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"recipe_values\": [1, 2]}",
+       "same length"},
+      {"recipe_times not ints",
+       "{\"grid\": \"\"\"" + kGrid + "\"\"\"" + kOrders + ", \"recipe_times\": [1.5]}",
+       "whole numbers"},
       {"cook_time negative", G(kGrid, ",\n    \"cook_time\": -3"), "whole number of ticks"},
       {"cook_time float", G(kGrid, ",\n    \"cook_time\": 2.5"), "whole number of ticks"},
       {"max ingredients", G(kGrid, ",\n    \"max_num_ingredients\": 4"), "only 3"},
       {"num_items string", G(kGrid, ",\n    \"num_items_for_soup\": \"3\""), "must be an integer"},
       {"start_state not a dict", G(kGrid, ",\n    \"start_state\": 3"), "start_state"},
-      {"start_state player on counter", G(kGrid, ",\n    \"start_state\": {\"players\": [{\"position\": [0, 0], \"orientation\": [0, -1], \"held_object\": None}, {\"position\": [3, 1], \"orientation\": [0, -1], \"held_object\": None}], \"objects\": []}"), "not a floor cell"},
-      {"start_state one player", G(kGrid, ",\n    \"start_state\": {\"players\": [{\"position\": [1, 1], \"orientation\": [0, -1], \"held_object\": None}], \"objects\": []}"), "has 2 players"},
+      {"start_state player on counter",
+       G(kGrid,
+         ",\n    \"start_state\": {\"players\": [{\"position\": [0, 0], \"orientation\": [0, -1], "
+         "\"held_object\": None}, {\"position\": [3, 1], \"orientation\": [0, -1], "
+         "\"held_object\": None}], \"objects\": []}"),
+       "not a floor cell"},
+      {"start_state one player",
+       G(kGrid,
+         ",\n    \"start_state\": {\"players\": [{\"position\": [1, 1], \"orientation\": [0, -1], "
+         "\"held_object\": None}], \"objects\": []}"),
+       "has 2 players"},
       {"bad python float", G(kGrid, ",\n    \"order_bonus\": float('lots')"), "is not a number"},
       {"stray text after", G(kGrid) + " extra", "unexpected text after"},
       {"duplicate key", "{\"grid\": \"X\", \"grid\": \"Y\"}", "duplicate key"},
       {"bad escape", "{\"grid\": \"\\q\"}", "invalid escape"},
-      {"huge grid", G(std::string(40, 'X') + "\n" + "X1" + std::string(37, ' ') + "X\n" + std::string(40, 'X')), "at most 32"},
+      {"huge grid",
+       G(std::string(40, 'X') + "\n" + "X1" + std::string(37, ' ') + "X\n" + std::string(40, 'X')),
+       "at most 32"},
       {"binary junk", std::string("{\"grid\": \x01\x02\xff}"), "unexpected character"},
   };
 }
@@ -102,61 +158,116 @@ TEST(Malformed, LayoutFilesGiveClearErrors) {
 
 TEST(Malformed, ErrorsNameTheLine) {
   try {
-    Layout::FromText("{\n  \"grid\": \"\"\"XXPXX\n  O  2O\n  X1  X\n  XDXSX\"\"\",\n  \"colour\": 1\n}", "bad", "bad.layout");
+    Layout::FromText(
+        "{\n  \"grid\": \"\"\"XXPXX\n  O  2O\n  X1  X\n  XDXSX\"\"\",\n  \"colour\": 1\n}", "bad",
+        "bad.layout");
     FAIL();
   } catch (const InputError& e) {
-    EXPECT_STREQ(e.what(), "bad.layout:6: unknown key \"colour\" (known keys: grid, start_all_orders, "
-                           "start_bonus_orders, order_bonus, rew_shaping_params, old_dynamics, num_items_for_soup, "
-                           "start_state, cook_time, delivery_reward, recipe_values, recipe_times, onion_value, "
-                           "tomato_value, onion_time, tomato_time, max_num_ingredients)");
+    EXPECT_STREQ(
+        e.what(),
+        "bad.layout:6: unknown key \"colour\" (known keys: grid, start_all_orders, "
+        "start_bonus_orders, order_bonus, rew_shaping_params, old_dynamics, num_items_for_soup, "
+        "start_state, cook_time, delivery_reward, recipe_values, recipe_times, onion_value, "
+        "tomato_value, onion_time, tomato_time, max_num_ingredients)");
   }
 }
 
-const char* kPlayers = R"("players": [{"position": [1, 1], "orientation": [0, -1], "held_object": null}, {"position": [3, 1], "orientation": [0, -1], "held_object": null}])";
+const char* kPlayers =
+    R"("players": [{"position": [1, 1], "orientation": [0, -1], "held_object": null}, {"position": [3, 1], "orientation": [0, -1], "held_object": null}])";
 
 std::vector<Bad> BadStates() {
   std::string p = kPlayers;
-  auto with_objects = [&](const std::string& objs) { return "{" + p + ", \"objects\": " + objs + "}"; };
+  auto with_objects = [&](const std::string& objs) {
+    return "{" + p + ", \"objects\": " + objs + "}";
+  };
   auto with_player0 = [&](const std::string& p0) {
-    return "{\"players\": [" + p0 + R"(, {"position": [3, 1], "orientation": [0, -1], "held_object": null}], "objects": []})";
+    return "{\"players\": [" + p0 +
+           R"(, {"position": [3, 1], "orientation": [0, -1], "held_object": null}], "objects": []})";
   };
   return {
       {"not json", "{\"players\": [", "unexpected end of input"},
       {"not an object", "[]", "expected a JSON object"},
       {"missing players", "{\"objects\": []}", "missing key \"players\""},
       {"players not a list", "{\"players\": 3}", "expected a list"},
-      {"one player", R"({"players": [{"position": [1, 1], "orientation": [0, -1], "held_object": null}]})", "has 2 players"},
+      {"one player",
+       R"({"players": [{"position": [1, 1], "orientation": [0, -1], "held_object": null}]})",
+       "has 2 players"},
       {"unknown key", "{" + p + ", \"score\": 3}", "unknown key \"score\""},
       {"player not object", R"({"players": [1, 2]})", "expected an object"},
-      {"missing position", with_player0(R"({"orientation": [0, -1], "held_object": null})"), "missing key \"position\""},
-      {"position short", with_player0(R"({"position": [1], "orientation": [0, -1]})"), "expected [x, y]"},
-      {"position string", with_player0(R"({"position": ["1", 1], "orientation": [0, -1]})"), "expected an integer"},
-      {"position outside", with_player0(R"({"position": [9, 1], "orientation": [0, -1]})"), "outside the 5x4 grid"},
-      {"position negative", with_player0(R"({"position": [-1, 1], "orientation": [0, -1]})"), "out of range"},
-      {"player on counter", with_player0(R"({"position": [0, 1], "orientation": [0, -1]})"), "not a floor cell"},
-      {"players overlap", with_player0(R"({"position": [3, 1], "orientation": [0, -1]})"), "occupied by player 0"},
-      {"bad orientation", with_player0(R"({"position": [1, 1], "orientation": [1, 1]})"), "orientation must be"},
-      {"orientation range", with_player0(R"({"position": [1, 1], "orientation": [2, 0]})"), "out of range"},
-      {"held elsewhere", with_player0(R"({"position": [1, 1], "orientation": [0, -1], "held_object": {"name": "onion", "position": [2, 1]}})"), "holder's"},
-      {"held unknown", with_player0(R"({"position": [1, 1], "orientation": [0, -1], "held_object": {"name": "garlic", "position": [1, 1]}})"), "unknown object"},
+      {"missing position", with_player0(R"({"orientation": [0, -1], "held_object": null})"),
+       "missing key \"position\""},
+      {"position short", with_player0(R"({"position": [1], "orientation": [0, -1]})"),
+       "expected [x, y]"},
+      {"position string", with_player0(R"({"position": ["1", 1], "orientation": [0, -1]})"),
+       "expected an integer"},
+      {"position outside", with_player0(R"({"position": [9, 1], "orientation": [0, -1]})"),
+       "outside the 5x4 grid"},
+      {"position negative", with_player0(R"({"position": [-1, 1], "orientation": [0, -1]})"),
+       "out of range"},
+      {"player on counter", with_player0(R"({"position": [0, 1], "orientation": [0, -1]})"),
+       "not a floor cell"},
+      {"players overlap", with_player0(R"({"position": [3, 1], "orientation": [0, -1]})"),
+       "occupied by player 0"},
+      {"bad orientation", with_player0(R"({"position": [1, 1], "orientation": [1, 1]})"),
+       "orientation must be"},
+      {"orientation range", with_player0(R"({"position": [1, 1], "orientation": [2, 0]})"),
+       "out of range"},
+      {"held elsewhere",
+       with_player0(
+           R"({"position": [1, 1], "orientation": [0, -1], "held_object": {"name": "onion", "position": [2, 1]}})"),
+       "holder's"},
+      {"held unknown",
+       with_player0(
+           R"({"position": [1, 1], "orientation": [0, -1], "held_object": {"name": "garlic", "position": [1, 1]}})"),
+       "unknown object"},
       {"objects not list", with_objects("{}"), "expected a list"},
-      {"object on floor", with_objects(R"([{"name": "onion", "position": [2, 2]}])"), "cannot lie at"},
+      {"object on floor", with_objects(R"([{"name": "onion", "position": [2, 2]}])"),
+       "cannot lie at"},
       {"onion in pot", with_objects(R"([{"name": "onion", "position": [2, 0]}])"), "cannot lie at"},
-      {"soup on dispenser", with_objects(R"([{"name": "soup", "position": [0, 1], "ingredients": ["onion"]}])"), "cannot lie at"},
-      {"two objects", with_objects(R"([{"name": "dish", "position": [0, 0]}, {"name": "onion", "position": [0, 0]}])"), "two objects"},
-      {"soup no ingredients", with_objects(R"([{"name": "soup", "position": [2, 0]}])"), "needs \"ingredients\""},
-      {"soup empty", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": []}])"), "1 to 3 ingredients"},
-      {"soup four", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion","onion","onion","onion"]}])"), "1 to 3 ingredients"},
-      {"soup bad ingredient", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["rice"]}])"), "\"onion\" or \"tomato\""},
-      {"soup tick", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion"], "cooking_tick": -5}])"), "out of range"},
-      {"soup flag type", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion"], "is_ready": 1}])"), "expected true or false"},
-      {"ingredient elsewhere", with_objects(R"([{"name": "soup", "position": [2, 0], "_ingredients": [{"name": "onion", "position": [1, 0]}]}])"), "soup's position"},
-      {"ingredient forms differ", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["tomato"], "_ingredients": [{"name": "onion", "position": [2, 0]}]}])"), "differs"},
-      {"legacy short", with_objects(R"([{"name": "soup", "position": [2, 0], "state": ["onion", 2]}])"), "expected [ingredient, count, time]"},
-      {"object extra key", with_objects(R"([{"name": "dish", "position": [0, 0], "colour": "red"}])"), "unknown key \"colour\""},
+      {"soup on dispenser",
+       with_objects(R"([{"name": "soup", "position": [0, 1], "ingredients": ["onion"]}])"),
+       "cannot lie at"},
+      {"two objects",
+       with_objects(
+           R"([{"name": "dish", "position": [0, 0]}, {"name": "onion", "position": [0, 0]}])"),
+       "two objects"},
+      {"soup no ingredients", with_objects(R"([{"name": "soup", "position": [2, 0]}])"),
+       "needs \"ingredients\""},
+      {"soup empty", with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": []}])"),
+       "1 to 3 ingredients"},
+      {"soup four",
+       with_objects(
+           R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion","onion","onion","onion"]}])"),
+       "1 to 3 ingredients"},
+      {"soup bad ingredient",
+       with_objects(R"([{"name": "soup", "position": [2, 0], "ingredients": ["rice"]}])"),
+       "\"onion\" or \"tomato\""},
+      {"soup tick",
+       with_objects(
+           R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion"], "cooking_tick": -5}])"),
+       "out of range"},
+      {"soup flag type",
+       with_objects(
+           R"([{"name": "soup", "position": [2, 0], "ingredients": ["onion"], "is_ready": 1}])"),
+       "expected true or false"},
+      {"ingredient elsewhere",
+       with_objects(
+           R"([{"name": "soup", "position": [2, 0], "_ingredients": [{"name": "onion", "position": [1, 0]}]}])"),
+       "soup's position"},
+      {"ingredient forms differ",
+       with_objects(
+           R"([{"name": "soup", "position": [2, 0], "ingredients": ["tomato"], "_ingredients": [{"name": "onion", "position": [2, 0]}]}])"),
+       "differs"},
+      {"legacy short",
+       with_objects(R"([{"name": "soup", "position": [2, 0], "state": ["onion", 2]}])"),
+       "expected [ingredient, count, time]"},
+      {"object extra key",
+       with_objects(R"([{"name": "dish", "position": [0, 0], "colour": "red"}])"),
+       "unknown key \"colour\""},
       {"timestep negative", "{" + p + ", \"timestep\": -1}", "out of range"},
       {"timestep float", "{" + p + ", \"timestep\": 1.5}", "expected an integer"},
-      {"orders malformed", "{" + p + ", \"all_orders\": [{\"ingredients\": \"onion\"}]}", "1 to 3 ingredients"},
+      {"orders malformed", "{" + p + ", \"all_orders\": [{\"ingredients\": \"onion\"}]}",
+       "1 to 3 ingredients"},
   };
 }
 
@@ -167,7 +278,8 @@ TEST(Malformed, StatesGiveClearErrors) {
       StateFromJson(L, c.text, "state.json");
       ADD_FAILURE() << c.name << ": accepted";
     } catch (const InputError& e) {
-      EXPECT_NE(std::string(e.what()).find(c.expect), std::string::npos) << c.name << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find(c.expect), std::string::npos)
+          << c.name << ": " << e.what();
     }
   }
 }

@@ -28,13 +28,15 @@ TEST(MatrixGame, PayoffsMatchTheDataFileCellByCell) {
       ASSERT_TRUE(g.block_diagonal());
       EXPECT_EQ(g.block_sizes(), m["k_m"].get<std::vector<int>>());
       for (int b = 0; b < g.num_blocks(); ++b)
-        EXPECT_DOUBLE_EQ(g.block_rewards()[b], m["r_m"][b].get<double>()) << m["name"] << " block " << b;
+        EXPECT_DOUBLE_EQ(g.block_rewards()[b], m["r_m"][b].get<double>())
+            << m["name"] << " block " << b;
     }
     if (!m.contains("payoff_matrix")) continue;
     ++matrices;
     const auto& P = m["payoff_matrix"];
     for (int r = 0; r < g.num_actions(); ++r)
-      for (int c = 0; c < g.num_actions(); ++c) ASSERT_DOUBLE_EQ(g.Payoff(r, c), P[r][c].get<double>()) << m["name"];
+      for (int c = 0; c < g.num_actions(); ++c)
+        ASSERT_DOUBLE_EQ(g.Payoff(r, c), P[r][c].get<double>()) << m["name"];
   }
   EXPECT_EQ(matrices, 6);
 }
@@ -133,15 +135,15 @@ std::map<int, int> Targets(int id, int hx, int hy, int lx, int ly, int trials = 
 
 TEST(ReachingGame, ElevenHeuristics) {
   // Goals: 0 (0,0) 1.0, 1 (4,4) 1.0, 2 (0,4) 0.75, 3 (4,0) 0.75.
-  EXPECT_EQ(Targets(1, 1, 1, 3, 3), (std::map<int, int>{{0, 400}}));             // nearest
-  EXPECT_EQ(Targets(2, 1, 1, 3, 3), (std::map<int, int>{{1, 400}}));             // farthest
-  EXPECT_EQ(Targets(3, 3, 3, 1, 1), (std::map<int, int>{{1, 400}}));             // nearer 1.0
-  EXPECT_EQ(Targets(4, 3, 3, 1, 1), (std::map<int, int>{{0, 400}}));             // farther 1.0
-  EXPECT_EQ(Targets(5, 1, 3, 3, 1), (std::map<int, int>{{2, 400}}));             // nearer 0.75
-  EXPECT_EQ(Targets(6, 1, 3, 3, 1), (std::map<int, int>{{3, 400}}));             // farther 0.75
-  EXPECT_EQ(Targets(8, 1, 1, 3, 3), (std::map<int, int>{{1, 400}}));             // nearest to learner
-  EXPECT_EQ(Targets(9, 1, 1, 1, 3).size(), 2u);                                  // tie at the learner
-  EXPECT_EQ(Targets(9, 3, 3, 1, 2), (std::map<int, int>{{0, 400}}));             // 1.0 goal nearest learner
+  EXPECT_EQ(Targets(1, 1, 1, 3, 3), (std::map<int, int>{{0, 400}}));  // nearest
+  EXPECT_EQ(Targets(2, 1, 1, 3, 3), (std::map<int, int>{{1, 400}}));  // farthest
+  EXPECT_EQ(Targets(3, 3, 3, 1, 1), (std::map<int, int>{{1, 400}}));  // nearer 1.0
+  EXPECT_EQ(Targets(4, 3, 3, 1, 1), (std::map<int, int>{{0, 400}}));  // farther 1.0
+  EXPECT_EQ(Targets(5, 1, 3, 3, 1), (std::map<int, int>{{2, 400}}));  // nearer 0.75
+  EXPECT_EQ(Targets(6, 1, 3, 3, 1), (std::map<int, int>{{3, 400}}));  // farther 0.75
+  EXPECT_EQ(Targets(8, 1, 1, 3, 3), (std::map<int, int>{{1, 400}}));  // nearest to learner
+  EXPECT_EQ(Targets(9, 1, 1, 1, 3).size(), 2u);                       // tie at the learner
+  EXPECT_EQ(Targets(9, 3, 3, 1, 2), (std::map<int, int>{{0, 400}}));  // 1.0 goal nearest learner
   // Ties are broken uniformly at random.
   auto tie = Targets(1, 2, 2, 1, 1);  // all four corners at distance 4
   EXPECT_EQ(tie.size(), 4u);
