@@ -123,23 +123,34 @@ int RunBenchEnv(const BenchArgs& a) {
     featurize = std::max(featurize, SingleEnvRate(L, slice, actions, [&](const State& s) {
                            Featurize(L, s, FeatureMode::kDefault, feat.data());
                          }));
-    batched1 = std::max(batched1, BatchedRate(L, a.envs, 1, slice, batch_actions));
-    if (a.threads > 1)
-      batchedT = std::max(batchedT, BatchedRate(L, a.envs, a.threads, slice, batch_actions));
   }
+  // Batched: 1 and T threads in many short alternating rounds, so both see the same machine.
+  std::vector<double> ratios;
+  const int pairs = 4 * kRounds;
+  const double pair_slice = std::max(0.05, a.seconds / pairs);
+  for (int round = 0; round < pairs; ++round) {
+    double one = BatchedRate(L, a.envs, 1, pair_slice, batch_actions);
+    double many =
+        a.threads == 1 ? one : BatchedRate(L, a.envs, a.threads, pair_slice, batch_actions);
+    batched1 = std::max(batched1, one);
+    batchedT = std::max(batchedT, many);
+    ratios.push_back(many / one);
+  }
+  std::sort(ratios.begin(), ratios.end());
+  const double median_ratio = ratios[ratios.size() / 2];
   if (a.threads == 1) batchedT = batched1;
 
   std::printf(
       "{\"layout\":\"%s\",\"threads\":%d,\"seconds_per_measurement\":%g,\"rounds\":%d,\"envs\":%d,"
       "\"steps_per_s\":%.0f,\"steps_lossless_per_s\":%s,\"steps_featurize_per_s\":%.0f,"
       "\"batched_steps_per_s\":%.0f,\"batched_steps_per_s_1thread\":%.0f,"
-      "\"batched_speedup\":%.3f,"
+      "\"batched_speedup\":%.3f,\"batched_speedup_median_of_pairs\":%.3f,"
       "\"python_anchor\":{\"steps_per_s\":65000,\"lossless_per_s\":11500,\"featurize_per_s\":3500,"
       "\"note\":\"overcooked_ai figures on this machine class, from the issue\"},"
       "\"ratio_vs_python\":{\"steps\":%.1f,\"lossless\":%.1f,\"featurize\":%.1f}}\n",
       L.name().c_str(), a.threads, a.seconds, kRounds, a.envs, steps,
       n == 2 ? std::to_string(static_cast<long long>(lossless)).c_str() : "null", featurize,
-      batchedT, batched1, batchedT / batched1, steps / 65000.0, lossless / 11500.0,
+      batchedT, batched1, batchedT / batched1, median_ratio, steps / 65000.0, lossless / 11500.0,
       featurize / 3500.0);
   return 0;
 }
