@@ -7,7 +7,7 @@ JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 SANITIZE_DIR ?= build-sanitize
 
 # Debian packages the build and tests need (checked with dpkg, installed only when missing).
-DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev \
+DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev libeigen3-dev \
                 libgtest-dev libgmock-dev
 
 .PHONY: all deps configure build test test-sanitize bench check-parity format clean

@@ -1,0 +1,54 @@
+// A dense float32 tensor with a shape, stored row-major (last dimension fastest), and Eigen views.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <initializer_list>
+#include <string>
+#include <vector>
+
+namespace goat::nn {
+
+using Matrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using MatrixMap = Eigen::Map<Matrix>;
+using ConstMatrixMap = Eigen::Map<const Matrix>;
+using Vector = Eigen::Matrix<float, Eigen::Dynamic, 1>;
+
+class Tensor {
+ public:
+  Tensor() = default;
+  explicit Tensor(std::vector<int> shape, float fill = 0.f) { Resize(std::move(shape), fill); }
+
+  // Changes the shape; existing storage is reused when large enough. New values are `fill`
+  // only when the storage grows.
+  void Resize(std::vector<int> shape, float fill = 0.f);
+  void SetZero() { std::fill(data_.begin(), data_.end(), 0.f); }
+  void Fill(float v) { std::fill(data_.begin(), data_.end(), v); }
+
+  const std::vector<int>& shape() const { return shape_; }
+  int rank() const { return static_cast<int>(shape_.size()); }
+  int dim(int i) const { return shape_[i < 0 ? shape_.size() + i : i]; }
+  int64_t size() const { return size_; }
+  float* data() { return data_.data(); }
+  const float* data() const { return data_.data(); }
+  float& operator[](int64_t i) { return data_[i]; }
+  float operator[](int64_t i) const { return data_[i]; }
+  std::string ShapeString() const;
+
+  // The tensor as a [rows, size/rows] row-major matrix.
+  MatrixMap Mat(int64_t rows) { return MatrixMap(data(), rows, size_ / rows); }
+  ConstMatrixMap Mat(int64_t rows) const { return ConstMatrixMap(data(), rows, size_ / rows); }
+  // [product of all but the last dimension, last dimension].
+  MatrixMap Rows() { return Mat(size_ / shape_.back()); }
+  ConstMatrixMap Rows() const { return Mat(size_ / shape_.back()); }
+
+ private:
+  std::vector<int> shape_;
+  int64_t size_ = 0;
+  std::vector<float, Eigen::aligned_allocator<float>> data_;
+};
+
+int64_t NumElements(const std::vector<int>& shape);
+std::string ShapeString(const std::vector<int>& shape);
+
+}  // namespace goat::nn
