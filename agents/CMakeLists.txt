@@ -8,5 +8,8 @@ goat_add_library(goat_agents
     nn/heads.cc
     nn/optim.cc
     nn/safetensors.cc
+    scripted.cc
+    registry.cc
+    eval.cc
   DEPS goat_game Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

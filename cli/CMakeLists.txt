@@ -6,5 +6,6 @@ goat_add_executable(goat_cli
     cmd_simulate.cc
     cmd_layouts.cc
     cmd_bench.cc
-  DEPS goat_game CLI11::CLI11)
+    cmd_agents.cc
+  DEPS goat_game goat_agents CLI11::CLI11)
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -12,5 +12,7 @@ using Runner = std::function<int()>;
 Runner RegisterSimulate(CLI::App& app);
 Runner RegisterLayouts(CLI::App& app);
 Runner RegisterBench(CLI::App& app);
+Runner RegisterEval(CLI::App& app);
+Runner RegisterAgents(CLI::App& app);
 
 }  // namespace goat::cli

@@ -23,6 +23,8 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterSimulate);
   add(goat::cli::RegisterLayouts);
   add(goat::cli::RegisterBench);
+  add(goat::cli::RegisterEval);
+  add(goat::cli::RegisterAgents);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

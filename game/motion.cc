@@ -7,7 +7,7 @@ namespace goat::overcooked {
 MotionPlanner::MotionPlanner(const Layout& layout)
     : width_(layout.width()), num_cells_(layout.num_cells()) {
   floor_index_.assign(num_cells_, -1);
-  std::vector<Pos> floor;
+  std::vector<Pos>& floor = floor_;
   for (int y = 0; y < layout.height(); ++y)
     for (int x = 0; x < width_; ++x)
       if (layout.IsFloor(x, y)) {
@@ -17,7 +17,8 @@ MotionPlanner::MotionPlanner(const Layout& layout)
   num_poses_ = static_cast<int>(floor.size()) * 4;
 
   // Successors of each pose: one per direction (engine §7).
-  std::vector<int> next(static_cast<size_t>(num_poses_) * 4);
+  std::vector<int>& next = next_;
+  next.resize(static_cast<size_t>(num_poses_) * 4);
   for (int f = 0; f < static_cast<int>(floor.size()); ++f)
     for (int o = 0; o < 4; ++o)
       for (int d = 0; d < 4; ++d) {

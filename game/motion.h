@@ -24,6 +24,10 @@ class MotionPlanner {
   // counter-goals-mode cost; default-mode callers must treat counters as unreachable.
   uint16_t TileCost(int pose, int cell) const { return tile_cost_[pose * num_cells_ + cell]; }
   int num_poses() const { return num_poses_; }
+  // The pose reached from `pose` by moving in direction d (turning in place when blocked).
+  int Successor(int pose, int d) const { return next_[pose * 4 + d]; }
+  Pos PoseCell(int pose) const { return floor_[pose / 4]; }
+  static int PoseDir(int pose) { return pose % 4; }
 
   // Static nearest-target tables for the default featurization mode (argmin with the list-order
   // tie-break). -1 / kUnreachable when nothing is reachable.
@@ -46,6 +50,8 @@ class MotionPlanner {
   int num_cells_;
   int num_poses_;
   std::vector<int> floor_index_;
+  std::vector<Pos> floor_;
+  std::vector<int> next_;
   std::vector<uint16_t> tile_cost_;
   std::vector<Nearest> near_onion_, near_tomato_, near_dish_, near_serving_;
   std::vector<int8_t> pot_rank_;

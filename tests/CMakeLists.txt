@@ -12,9 +12,10 @@ goat_add_test(game_unit_tests
     support/compare.cc
   DEPS goat_game nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
-goat_add_test(nn_unit_tests
+goat_add_test(agents_unit_tests
   SOURCES
     unit/nn_test.cc
+    unit/agents_test.cc
   DEPS goat_agents
   LABELS unit)
 goat_add_test(parity_tests

@@ -1,0 +1,86 @@
+#include <sstream>
+
+#include "agents/agent.h"
+#include "agents/scripted.h"
+#include "game/check.h"
+
+namespace goat::agents {
+
+namespace {
+
+// "name:key=value,key=value" → name and options.
+std::pair<std::string, std::vector<std::pair<std::string, std::string>>> SplitSpec(
+    const std::string& spec) {
+  size_t colon = spec.find(':');
+  std::string name = spec.substr(0, colon);
+  std::vector<std::pair<std::string, std::string>> opts;
+  if (colon != std::string::npos) {
+    std::stringstream ss(spec.substr(colon + 1));
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      size_t eq = item.find('=');
+      if (eq == std::string::npos || eq == 0)
+        throw InputError("agent '" + spec + "': option '" + item + "' must be key=value");
+      opts.emplace_back(item.substr(0, eq), item.substr(eq + 1));
+    }
+  }
+  return {name, opts};
+}
+
+double Number(const std::string& spec, const std::string& key, const std::string& v, double lo,
+              double hi) {
+  char* end = nullptr;
+  double d = std::strtod(v.c_str(), &end);
+  if (v.empty() || end != v.c_str() + v.size() || !(d >= lo && d <= hi))
+    throw InputError("agent '" + spec + "': " + key + "=" + v + " must be a number in [" +
+                     std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return d;
+}
+
+}  // namespace
+
+std::vector<AgentInfo> ListAgents() {
+  return {
+      {"random", "uniformly random action (all six actions)"},
+      {"stay", "always STAY"},
+      {"greedy",
+       "overcooked_ai's GreedyHumanModel: fetch, cook and deliver greedily; options "
+       "hl_boltzmann=0|1, "
+       "hl_temp=T, ll_boltzmann=0|1, ll_temp=T, auto_unstuck=0|1 (e.g. "
+       "greedy:hl_boltzmann=1,hl_temp=2)"},
+  };
+}
+
+std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
+  auto [name, opts] = SplitSpec(spec);
+  if (name == "random" || name == "stay") {
+    if (!opts.empty()) throw InputError("agent '" + name + "' takes no options");
+    if (name == "random") return std::make_unique<RandomAgent>();
+    return std::make_unique<StayAgent>();
+  }
+  if (name == "greedy") {
+    GreedyOptions o;
+    for (const auto& [k, v] : opts) {
+      if (k == "hl_boltzmann") {
+        o.hl_boltzmann = Number(spec, k, v, 0, 1) != 0;
+      } else if (k == "ll_boltzmann") {
+        o.ll_boltzmann = Number(spec, k, v, 0, 1) != 0;
+      } else if (k == "hl_temp") {
+        o.hl_temp = Number(spec, k, v, 0, 1e6);
+      } else if (k == "ll_temp") {
+        o.ll_temp = Number(spec, k, v, 0, 1e6);
+      } else if (k == "auto_unstuck") {
+        o.auto_unstuck = Number(spec, k, v, 0, 1) != 0;
+      } else {
+        throw InputError("agent '" + spec + "': unknown option '" + k +
+                         "' (hl_boltzmann, hl_temp, ll_boltzmann, ll_temp, auto_unstuck)");
+      }
+    }
+    return std::make_unique<GreedyAgent>(o, spec);
+  }
+  std::string known;
+  for (const auto& a : ListAgents()) known += (known.empty() ? "" : ", ") + a.name;
+  throw InputError("unknown agent '" + spec + "'; known agents: " + known);
+}
+
+}  // namespace goat::agents
