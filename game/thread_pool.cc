@@ -14,7 +14,7 @@ inline void CpuRelax() {
 }
 }  // namespace
 
-ThreadPool::ThreadPool(int num_threads, int spin_us) : spin_us_(spin_us) {
+ThreadPool::ThreadPool(int num_threads, int spin_us) : num_threads_(num_threads), spin_us_(spin_us) {
   GOAT_CHECK(num_threads >= 1, "a thread pool needs at least one thread");
   for (int i = 1; i < num_threads; ++i) workers_.emplace_back([this, i] { Worker(i); });
 }

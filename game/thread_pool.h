@@ -20,7 +20,7 @@ class ThreadPool {
   ThreadPool(const ThreadPool&) = delete;
   ThreadPool& operator=(const ThreadPool&) = delete;
 
-  int num_threads() const { return static_cast<int>(workers_.size()) + 1; }
+  int num_threads() const { return num_threads_; }
 
   // Runs fn(chunk) for chunk = 0 .. num_chunks-1 across the threads and waits for all of them.
   // Chunks are handed out statically (chunk k on thread k mod T), so the work a thread does is
@@ -30,8 +30,10 @@ class ThreadPool {
  private:
   void Worker(int index);
 
-  std::vector<std::thread> workers_;
+  // Set before any worker starts: workers must not read workers_ while it is being filled.
+  int num_threads_;
   int spin_us_;
+  std::vector<std::thread> workers_;
   std::mutex mu_;
   std::condition_variable start_cv_;
   const std::function<void(int)>* job_ = nullptr;

@@ -71,7 +71,7 @@ TEST(EnvBatch, MatchesSequentialSteppingOnAnyThreadCount) {
     }
     return trace;
   };
-  auto one = run(1), two = run(2);
+  auto one = run(1), two = run(2), three = run(3);
   // Sequential reference.
   std::vector<State> states(envs, L.start_state());
   std::vector<float> ret(envs, 0), lossless(2 * LosslessSize(L)), feat(2 * 96);
@@ -103,6 +103,8 @@ TEST(EnvBatch, MatchesSequentialSteppingOnAnyThreadCount) {
     ASSERT_EQ(one[t].sparse, two[t].sparse);
     ASSERT_EQ(one[t].done, two[t].done);
     ASSERT_EQ(one[t].ep, two[t].ep);
+    ASSERT_EQ(one[t].lossless, three[t].lossless);
+    ASSERT_EQ(one[t].events, three[t].events);
   }
   EXPECT_EQ(resets, 2 * envs);
 }
