@@ -8,6 +8,7 @@ goat_add_library(goat_agents
     nn/heads.cc
     nn/optim.cc
     nn/safetensors.cc
+    policy.cc
     scripted.cc
     registry.cc
     eval.cc

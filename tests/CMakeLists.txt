@@ -16,6 +16,7 @@ goat_add_test(agents_unit_tests
   SOURCES
     unit/nn_test.cc
     unit/agents_test.cc
+    unit/policy_test.cc
   DEPS goat_agents
   LABELS unit)
 goat_add_test(parity_tests
