@@ -17,7 +17,9 @@ goat_add_test(agents_unit_tests
     unit/nn_test.cc
     unit/agents_test.cc
     unit/policy_test.cc
-  DEPS goat_agents
+    unit/golden_test.cc
+    support/data.cc
+  DEPS goat_agents nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
 goat_add_test(parity_tests
   SOURCES
