@@ -12,5 +12,6 @@ goat_add_library(goat_agents
     scripted.cc
     registry.cc
     eval.cc
+    checkpoint.cc
   DEPS goat_game Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

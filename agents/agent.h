@@ -28,6 +28,12 @@ class Agent {
 // Throws InputError for an unknown name or a bad option, listing what is known.
 std::unique_ptr<Agent> MakeAgent(const std::string& spec);
 
+// Where registry names of checkpoints are resolved: $GOAT_CHECKPOINTS, else "checkpoints".
+std::string CheckpointRoot();
+// The checkpoint directory a spec names (a directory with config.json, or
+// "<algorithm>:<layout>:seed<k>" → <root>/<layout>/<algorithm>/seed<k>), "" if it names none.
+std::string CheckpointDir(const std::string& spec);
+
 struct AgentInfo {
   std::string name;
   std::string description;

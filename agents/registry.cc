@@ -1,6 +1,9 @@
+#include <cstdlib>
+#include <filesystem>
 #include <sstream>
 
 #include "agents/agent.h"
+#include "agents/checkpoint.h"
 #include "agents/scripted.h"
 #include "game/check.h"
 
@@ -39,6 +42,24 @@ double Number(const std::string& spec, const std::string& key, const std::string
 
 }  // namespace
 
+std::string CheckpointRoot() {
+  const char* env = std::getenv("GOAT_CHECKPOINTS");
+  return env && *env ? env : "checkpoints";
+}
+
+std::string CheckpointDir(const std::string& spec) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (fs::is_regular_file(fs::path(spec) / "config.json", ec)) return spec;
+  // <algorithm>:<layout>:seed<k>
+  size_t a = spec.find(':'), b = spec.rfind(':');
+  if (a == std::string::npos || a == b || spec.compare(b + 1, 4, "seed") != 0) return "";
+  fs::path dir = fs::path(CheckpointRoot()) / spec.substr(a + 1, b - a - 1) / spec.substr(0, a) /
+                 spec.substr(b + 1);
+  if (fs::is_regular_file(dir / "config.json", ec)) return dir.string();
+  throw InputError("checkpoint '" + spec + "' not found (looked in " + dir.string() + ")");
+}
+
 std::vector<AgentInfo> ListAgents() {
   return {
       {"random", "uniformly random action (all six actions)"},
@@ -52,6 +73,9 @@ std::vector<AgentInfo> ListAgents() {
 }
 
 std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
+  // A checkpoint: a directory path, or "<algorithm>:<layout>:seed<k>" under the checkpoint root.
+  if (std::string dir = CheckpointDir(spec); !dir.empty())
+    return std::make_unique<NetworkAgent>(std::shared_ptr<ActorNetwork>(LoadCheckpoint(dir)), spec);
   auto [name, opts] = SplitSpec(spec);
   if (name == "random" || name == "stay") {
     if (!opts.empty()) throw InputError("agent '" + name + "' takes no options");
@@ -80,7 +104,9 @@ std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
   }
   std::string known;
   for (const auto& a : ListAgents()) known += (known.empty() ? "" : ", ") + a.name;
-  throw InputError("unknown agent '" + spec + "'; known agents: " + known);
+  throw InputError("unknown agent '" + spec + "'; known agents: " + known +
+                   ", a checkpoint directory, or <algorithm>:<layout>:seed<k> under " +
+                   CheckpointRoot());
 }
 
 }  // namespace goat::agents

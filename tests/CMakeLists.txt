@@ -18,6 +18,7 @@ goat_add_test(agents_unit_tests
     unit/agents_test.cc
     unit/policy_test.cc
     unit/golden_test.cc
+    unit/checkpoint_test.cc
     support/data.cc
   DEPS goat_agents nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)

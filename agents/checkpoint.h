@@ -1,0 +1,76 @@
+// Checkpoints: a directory holding model.safetensors (parameters named "actor.<param>", optionally
+// "critic.<param>") and config.json:
+//   {"format": "goat-checkpoint", "version": 1,
+//    "architecture": {"type": "recurrent" | "feedforward" | "mlp", "width", "height", "channels",
+//                     "hidden", "outputs"},
+//    "observation": "lossless" | "featurize", "layout": NAME, "old_dynamics": bool, "horizon": 400,
+//    "algorithm": "sp" | ..., "seed": N, "steps": N, "metrics": {...}}
+// Loading validates the config strictly and the tensors by name, shape and dtype.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "agents/agent.h"
+#include "agents/policy.h"
+#include "game/literal.h"
+
+namespace goat::agents {
+
+struct CheckpointConfig {
+  std::string type = "recurrent";  // recurrent (CNN+GRU), feedforward (CNN), mlp (featurize MLP)
+  int width = 0, height = 0, channels = 26, hidden = 64, outputs = 6;
+  std::string observation = "lossless";
+  std::string layout;
+  bool old_dynamics = false;
+  int horizon = 400;
+  std::string algorithm;
+  int64_t seed = 0;
+  int64_t steps = 0;
+  std::string metrics_json = "{}";  // kept verbatim
+};
+
+// The actor of a checkpoint: either a RecurrentNet (lossless) or an MlpPolicy (featurize).
+class ActorNetwork {
+ public:
+  explicit ActorNetwork(const CheckpointConfig& c);
+  const CheckpointConfig& config() const { return c_; }
+  nn::Module& module();
+  RecurrentNet* recurrent() { return rnn_.get(); }
+  MlpPolicy* mlp() { return mlp_.get(); }
+  void Init(Rng& rng);
+
+ private:
+  CheckpointConfig c_;
+  std::unique_ptr<RecurrentNet> rnn_;
+  std::unique_ptr<MlpPolicy> mlp_;
+};
+
+void SaveCheckpoint(const std::string& dir, ActorNetwork& actor);
+// Throws InputError naming the file and the problem.
+std::unique_ptr<ActorNetwork> LoadCheckpoint(const std::string& dir);
+CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source);
+std::string CheckpointConfigJson(const CheckpointConfig& c);
+
+// An agent that plays a checkpoint's actor: it encodes the state for its seat, carries its GRU
+// state through the episode and samples (or, with greedy_actions, takes the most likely action).
+class NetworkAgent : public Agent {
+ public:
+  NetworkAgent(std::shared_ptr<ActorNetwork> actor, std::string name, bool greedy_actions = false);
+  std::string name() const override { return name_; }
+  // Refuses a layout other than the checkpoint's.
+  void Reset(const overcooked::Layout& layout, int seat) override;
+  int Act(const overcooked::State& state, Rng& rng) override;
+  // Action log-probabilities of the last Act.
+  const nn::Tensor& last_log_probs() const { return logp_; }
+
+ private:
+  std::shared_ptr<ActorNetwork> actor_;
+  std::string name_;
+  bool greedy_;
+  const overcooked::Layout* layout_ = nullptr;
+  int seat_ = 0;
+  nn::Tensor obs_, h_, out_, logp_;
+};
+
+}  // namespace goat::agents
