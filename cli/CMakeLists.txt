@@ -7,5 +7,6 @@ goat_add_executable(goat_cli
     cmd_layouts.cc
     cmd_bench.cc
     cmd_agents.cc
+    cmd_bench_nn.cc
   DEPS goat_game goat_agents CLI11::CLI11)
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -174,7 +174,9 @@ Runner RegisterBench(CLI::App& app) {
       ->capture_default_str();
   env->add_option("--envs", args->envs, "environments in the batch")->capture_default_str();
   env->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");
-  return [args] { return RunBenchEnv(*args); };
+  std::function<int()> nn_runner;
+  RegisterBenchNn(*sub, nn_runner);
+  return [args, env, nn_runner] { return env->parsed() ? RunBenchEnv(*args) : nn_runner(); };
 }
 
 }  // namespace goat::cli

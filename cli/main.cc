@@ -1,4 +1,6 @@
 // goat: the single command-line entry point; subcommands wire the components together.
+#include <malloc.h>
+
 #include <cstdio>
 #include <exception>
 #include <map>
@@ -7,6 +9,11 @@
 #include "game/check.h"
 
 int main(int argc, char** argv) {
+  // Eigen's GEMM is only fast when glibc does not return and re-fault large blocks on every
+  // product (docs/DESIGN.md: ~37 → ~140 GFLOP/s on one core).
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  mallopt(M_TOP_PAD, 64 << 20);
   CLI::App app{
       "goat-overcooked: an exact, fast Overcooked engine and (as the project grows) a game "
       "server, human-study system and cooperator trainer.",
