@@ -13,5 +13,6 @@ goat_add_library(goat_agents
     registry.cc
     eval.cc
     checkpoint.cc
+    reaching.cc
   DEPS goat_game Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

@@ -36,6 +36,7 @@ std::string CheckpointDir(const std::string& spec);
 
 struct AgentInfo {
   std::string name;
+  std::string game;  // "overcooked" or "reaching" (the Cooperative Reaching Game)
   std::string description;
 };
 std::vector<AgentInfo> ListAgents();

@@ -6,6 +6,7 @@
 #include "agents/checkpoint.h"
 #include "agents/scripted.h"
 #include "game/check.h"
+#include "game/crg.h"
 
 namespace goat::agents {
 
@@ -61,15 +62,22 @@ std::string CheckpointDir(const std::string& spec) {
 }
 
 std::vector<AgentInfo> ListAgents() {
-  return {
-      {"random", "uniformly random action (all six actions)"},
-      {"stay", "always STAY"},
-      {"greedy",
+  std::vector<AgentInfo> out = {
+      {"random", "overcooked", "uniformly random action (all six actions)"},
+      {"stay", "overcooked", "always STAY"},
+      {"greedy", "overcooked",
        "overcooked_ai's GreedyHumanModel: fetch, cook and deliver greedily; options "
        "hl_boltzmann=0|1, "
        "hl_temp=T, ll_boltzmann=0|1, ll_temp=T, auto_unstuck=0|1 (e.g. "
        "greedy:hl_boltzmann=1,hl_temp=2)"},
   };
+  for (int id = 1; id <= 11; ++id) {
+    std::string name = "H", what = "BRDiv heuristic: ";
+    name += std::to_string(id);
+    what += crg::Heuristic::Describe(id);
+    out.push_back({name, "reaching", what});
+  }
+  return out;
 }
 
 std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
@@ -103,7 +111,8 @@ std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
     return std::make_unique<GreedyAgent>(o, spec);
   }
   std::string known;
-  for (const auto& a : ListAgents()) known += (known.empty() ? "" : ", ") + a.name;
+  for (const auto& a : ListAgents())
+    if (a.game == "overcooked") known += (known.empty() ? "" : ", ") + a.name;
   throw InputError("unknown agent '" + spec + "'; known agents: " + known +
                    ", a checkpoint directory, or <algorithm>:<layout>:seed<k> under " +
                    CheckpointRoot());

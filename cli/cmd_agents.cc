@@ -103,8 +103,13 @@ Runner RegisterAgents(CLI::App& app) {
   CLI::App* list = sub->add_subcommand("list", "List the agents that can be built by name");
   (void)list;
   return [] {
+    std::printf("%-10s %-11s %s\n", "NAME", "GAME", "WHAT");
     for (const auto& a : agents::ListAgents())
-      std::printf("%-8s %s\n", a.name.c_str(), a.description.c_str());
+      std::printf("%-10s %-11s %s\n", a.name.c_str(), a.game.c_str(), a.description.c_str());
+    std::printf("%-10s %-11s %s\n", "DIR", "overcooked",
+                "a checkpoint directory (config.json + model.safetensors)");
+    std::printf("%-10s %-11s %s (under $GOAT_CHECKPOINTS, default ./checkpoints)\n", "ALG:L:sK",
+                "overcooked", "a checkpoint by registry name <algorithm>:<layout>:seed<k>");
     return 0;
   };
 }

@@ -2,7 +2,9 @@
 include(GoogleTest)
 
 set(GOAT_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
-    -Wcast-align -Woverloaded-virtual -Wnull-dereference -Werror)
+    -Wcast-align -Woverloaded-virtual -Wnull-dereference -Werror
+    # GCC 12 at -O3 reports std::string concatenations as overlapping memcpy (GCC bug 105651).
+    -Wno-restrict)
 
 set(GOAT_SANITIZE_FLAGS "")
 if(GOAT_SANITIZE)
@@ -23,7 +25,8 @@ function(goat_target_settings target)
     target_compile_options(${target} PRIVATE -O3)
   endif()
   if(GOAT_NATIVE)
-    target_compile_options(${target} PRIVATE -march=native)
+    # GCC 12 reports false maybe-uninitialized warnings inside its own AVX-512 headers.
+    target_compile_options(${target} PRIVATE -march=native -Wno-maybe-uninitialized)
   endif()
   if(GOAT_SANITIZE_FLAGS)
     target_compile_options(${target} PRIVATE ${GOAT_SANITIZE_FLAGS})

@@ -3,6 +3,7 @@
 
 #include "agents/agent.h"
 #include "agents/eval.h"
+#include "agents/reaching.h"
 #include "agents/scripted.h"
 #include "game/check.h"
 #include "game/motion.h"
@@ -137,6 +138,13 @@ TEST(Registry, BuildsByNameAndRefusesBadSpecs) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("known agents: random, stay, greedy"), std::string::npos);
   }
+  for (int id = 1; id <= 11; ++id)
+    EXPECT_EQ(MakeReachingAgent("H" + std::to_string(id))->name(), "H" + std::to_string(id));
+  for (const char* bad : {"H0", "H12", "h1", "H", "Hx", "greedy"})
+    EXPECT_THROW(MakeReachingAgent(bad), InputError);
+  int reaching = 0;
+  for (const auto& a : ListAgents()) reaching += a.game == "reaching";
+  EXPECT_EQ(reaching, 11);
   Layout one = Layout::Load("cramped_room_single");
   EXPECT_THROW(Evaluate(one, "stay", "stay", EvalOptions{}), InputError);
 }
