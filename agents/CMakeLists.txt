@@ -8,6 +8,10 @@ goat_add_library(goat_agents
     nn/heads.cc
     nn/optim.cc
     nn/safetensors.cc
+    nn/gemm.cc
+    nn/gemm_generic.cc
+    nn/gemm_avx2.cc
+    nn/gemm_avx512.cc
     policy.cc
     scripted.cc
     registry.cc
@@ -16,3 +20,8 @@ goat_add_library(goat_agents
     reaching.cc
   DEPS goat_game Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
+
+# The GEMM kernels per instruction set; gemm.cc picks one at run time (never -march=native).
+set_source_files_properties(nn/gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+set_source_files_properties(nn/gemm_avx512.cc PROPERTIES COMPILE_OPTIONS
+                            "-mavx512f;-mavx512dq;-mavx2;-mfma;-Wno-maybe-uninitialized")

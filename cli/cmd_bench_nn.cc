@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "agents/nn/gemm.h"
 #include "agents/nn/heads.h"
 #include "agents/nn/optim.h"
 #include "agents/policy.h"
@@ -51,8 +52,10 @@ void Fill(Tensor& t, Rng& rng) {
 }
 
 double GemmGflops(int m, int k, int n, double seconds) {
-  nn::Matrix a = nn::Matrix::Random(m, k), b = nn::Matrix::Random(k, n), c(m, n);
-  return Rate(seconds, 2.0 * m * k * n / 1e9, [&] { c.noalias() = a * b; });
+  nn::Matrix a = nn::Matrix::Random(m, k), b = nn::Matrix::Random(n, k), c(m, n);
+  // The layers' own product, C = A·Bᵀ (activations × weightsᵀ), through the dispatched kernel.
+  return Rate(seconds, 2.0 * m * k * n / 1e9,
+              [&] { nn::Gemm(false, true, m, n, k, a.data(), b.data(), c.data(), false); });
 }
 
 // One network per thread (layers keep per-call caches), the batch split between them.
@@ -169,7 +172,8 @@ int RunBenchNn(const NnArgs& a) {
 
   std::string torch = a.torch ? RunTorch(a, W, H) : "";
   std::printf(
-      "{\"layout\":\"%s\",\"threads\":%d,\"network\":\"cooperator actor (CNN 26-32-64-32, 3xFC 64, "
+      "{\"layout\":\"%s\",\"threads\":%d,\"gemm_kernel\":\"%s\",\"network\":\"cooperator actor "
+      "(CNN 26-32-64-32, 3xFC 64, "
       "GRU 64), "
       "%lld "
       "parameters\",\"gemm_256_gflops\":%.1f,\"gemm_cooperator_b256_gflops\":{\"conv1\":%.1f,"
@@ -178,9 +182,9 @@ int RunBenchNn(const NnArgs& a) {
       "\"forward_samples_per_s_b256\":%.0f,\"forward_samples_per_s_b4096\":%.0f,\"train_samples_"
       "per_s\":%.0f,"
       "\"torch\":%s}\n",
-      L.name().c_str(), a.threads, static_cast<long long>(rep.nets[0]->NumParameters()), gemm256,
-      g_conv1, g_conv2, g_conv3, g_fc1, lat_mean, lat_p99, fwd256, fwd4096, train,
-      torch.empty() ? "null" : torch.c_str());
+      L.name().c_str(), a.threads, nn::GemmKernel(),
+      static_cast<long long>(rep.nets[0]->NumParameters()), gemm256, g_conv1, g_conv2, g_conv3,
+      g_fc1, lat_mean, lat_p99, fwd256, fwd4096, train, torch.empty() ? "null" : torch.c_str());
   return 0;
 }
 

@@ -3,6 +3,7 @@
 #include <Eigen/QR>
 #include <cmath>
 
+#include "agents/nn/gemm.h"
 #include "game/check.h"
 
 namespace goat::nn {
@@ -57,9 +58,8 @@ void Linear::Forward(const Tensor& x, Tensor& y) {
   std::vector<int> shape = x.shape();
   shape.back() = out_;
   y.Resize(shape);
-  MatrixMap Y = y.Mat(n);
-  Y.noalias() = x.Mat(n) * w_->value.Mat(out_).transpose();
-  if (b_) Y.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
+  Gemm(false, true, static_cast<int>(n), out_, in_, x.data(), w_->value.data(), y.data(), false);
+  if (b_) y.Mat(n).rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
   x_ = &x;
 }
 
@@ -67,11 +67,12 @@ void Linear::Backward(const Tensor& dy, Tensor* dx) {
   GOAT_CHECK(x_, "Linear::Backward without Forward");
   const int64_t n = x_->size() / in_;
   ConstMatrixMap dY = dy.Mat(n);
-  w_->grad.Mat(out_).noalias() += dY.transpose() * x_->Mat(n);
+  Gemm(true, false, out_, in_, static_cast<int>(n), dy.data(), x_->data(), w_->grad.data(), true);
   if (b_) Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) += dY.colwise().sum();
   if (dx) {
     dx->Resize(x_->shape());
-    dx->Mat(n).noalias() = dY * w_->value.Mat(out_);
+    Gemm(false, false, static_cast<int>(n), in_, out_, dy.data(), w_->value.data(), dx->data(),
+         false);
   }
 }
 
@@ -133,23 +134,26 @@ void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
   RepackWeight();
   Im2Col(x, col_);
   y.Resize({x.dim(0), x.dim(1), x.dim(2), out_});
-  MatrixMap Y = y.Mat(col_.rows());
-  Y.noalias() = col_ * wp_.transpose();
-  Y.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
+  const int rows = static_cast<int>(col_.rows());
+  Gemm(false, true, rows, out_, 9 * in_, col_.data(), wp_.data(), y.data(), false);
+  y.Mat(rows).rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
   x_ = &x;
 }
 
 void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
   GOAT_CHECK(x_, "Conv2d3x3::Backward without Forward");
-  ConstMatrixMap dY = dy.Mat(col_.rows());
-  Matrix dwp = dY.transpose() * col_;
+  const int rows = static_cast<int>(col_.rows());
+  ConstMatrixMap dY = dy.Mat(rows);
+  Matrix dwp(out_, 9 * in_);
+  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), dwp.data(), false);
   float* gw = w_->grad.data();
   for (int o = 0; o < out_; ++o)
     for (int c = 0; c < in_; ++c)
       for (int k = 0; k < 9; ++k) gw[(o * in_ + c) * 9 + k] += dwp(o, k * in_ + c);
   Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) += dY.colwise().sum();
   if (!dx) return;
-  Matrix dcol = dY * wp_;
+  Matrix dcol(rows, 9 * in_);
+  Gemm(false, false, rows, 9 * in_, out_, dy.data(), wp_.data(), dcol.data(), false);
   const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2);
   dx->Resize(x_->shape());
   dx->SetZero();
@@ -309,9 +313,10 @@ void GRU::InitOrthogonal(Rng& rng) {
 
 void GRU::Step(const Tensor& x, const Tensor& h, Tensor& h_out) {
   const int B = x.dim(0);
-  Matrix gi = x.Mat(B) * w_ih_->value.Mat(3 * h_).transpose();
+  Matrix gi(B, 3 * h_), gh(B, 3 * h_);
+  Gemm(false, true, B, 3 * h_, in_, x.data(), w_ih_->value.data(), gi.data(), false);
   gi.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_ih_->value.data(), 3 * h_);
-  Matrix gh = h.Mat(B) * w_hh_->value.Mat(3 * h_).transpose();
+  Gemm(false, true, B, 3 * h_, h_, h.data(), w_hh_->value.data(), gh.data(), false);
   gh.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_hh_->value.data(), 3 * h_);
   h_out.Resize({B, h_});
   for (int b = 0; b < B; ++b)
@@ -338,7 +343,8 @@ void GRU::ForwardSequence(const Tensor& x, const Tensor& h0, const float* masks,
   gates_.Resize({T, B, 3 * h_});
   ghn_.Resize({T, B, h_});
   // Input projections for all steps at once.
-  Matrix gi = x.Mat(static_cast<int64_t>(T) * B) * w_ih_->value.Mat(3 * h_).transpose();
+  Matrix gi(static_cast<int64_t>(T) * B, 3 * h_);
+  Gemm(false, true, T * B, 3 * h_, in_, x.data(), w_ih_->value.data(), gi.data(), false);
   gi.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_ih_->value.data(), 3 * h_);
   Matrix gh(B, 3 * h_);
   const float* prev = h0.data();
@@ -348,7 +354,7 @@ void GRU::ForwardSequence(const Tensor& x, const Tensor& h0, const float* masks,
       float m = masks_ ? masks_[static_cast<int64_t>(t) * B + b] : 1.f;
       for (int k = 0; k < h_; ++k) hp[b * h_ + k] = prev[b * h_ + k] * m;
     }
-    gh.noalias() = ConstMatrixMap(hp, B, h_) * w_hh_->value.Mat(3 * h_).transpose();
+    Gemm(false, true, B, 3 * h_, h_, hp, w_hh_->value.data(), gh.data(), false);
     gh.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_hh_->value.data(), 3 * h_);
     float* gt = gates_.data() + static_cast<int64_t>(t) * B * 3 * h_;
     float* gn = ghn_.data() + static_cast<int64_t>(t) * B * h_;
@@ -409,22 +415,20 @@ void GRU::BackwardSequence(const Tensor& dy, const Tensor* dh_last, Tensor* dx, 
         dprev(b, k) = d * z;
       }
     }
-    ConstMatrixMap HP(hp, B, H);
-    dWhh.noalias() += dgh.transpose() * HP;
+    Gemm(true, false, 3 * H, H, B, dgh.data(), hp, dWhh.data(), true);
     dbhh += dgh.colwise().sum();
-    dprev.noalias() += dgh * Whh;
+    Gemm(false, false, B, H, 3 * H, dgh.data(), Whh.data(), dprev.data(), true);
     // The previous hidden state was masked before use.
     for (int b = 0; b < B; ++b) {
       float m = masks_ ? masks_[static_cast<int64_t>(t) * B + b] : 1.f;
       for (int k = 0; k < H; ++k) dh(b, k) = dprev(b, k) * m;
     }
   }
-  ConstMatrixMap X = x_->Mat(static_cast<int64_t>(T) * B);
-  w_ih_->grad.Mat(3 * H).noalias() += dgi.transpose() * X;
+  Gemm(true, false, 3 * H, in_, T * B, dgi.data(), x_->data(), w_ih_->grad.data(), true);
   Eigen::Map<Eigen::RowVectorXf>(b_ih_->grad.data(), 3 * H) += dgi.colwise().sum();
   if (dx) {
     dx->Resize(x_->shape());
-    dx->Mat(static_cast<int64_t>(T) * B).noalias() = dgi * w_ih_->value.Mat(3 * H);
+    Gemm(false, false, T * B, in_, 3 * H, dgi.data(), w_ih_->value.data(), dx->data(), false);
   }
   if (dh0) {
     dh0->Resize({B, H});

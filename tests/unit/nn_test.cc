@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <functional>
 
+#include "agents/nn/gemm.h"
 #include "agents/nn/heads.h"
 #include "agents/nn/layers.h"
 #include "agents/nn/optim.h"
@@ -312,6 +313,34 @@ TEST(NnGrad, WholeRecurrentPolicyStack) {
   for (Module* m : mods)
     for (auto& [n, p] : m->Parameters()) probes.push_back(P(n, *p));
   ExpectGradients(forward, probes, 1e-2, 3e-2);
+}
+
+TEST(Gemm, EveryKernelMatchesANaiveProduct) {
+  Rng rng(12);
+  const int m = 37, n = 19, k = 53;
+  std::vector<float> a(m * k), b(k * n), c0(m * n, 0.5f);
+  for (auto& x : a) x = StandardNormal(rng);
+  for (auto& x : b) x = StandardNormal(rng);
+  int ran = 0;
+  for (const char* kernel : {"generic", "avx2", "avx512"})
+    for (int ta = 0; ta < 2; ++ta)
+      for (int tb = 0; tb < 2; ++tb)
+        for (int acc = 0; acc < 2; ++acc) {
+          std::vector<float> c = c0;
+          if (!GemmWith(kernel, ta, tb, m, n, k, a.data(), b.data(), c.data(), acc)) continue;
+          ++ran;
+          for (int i = 0; i < m; ++i)
+            for (int j = 0; j < n; ++j) {
+              double s = acc ? 0.5 : 0.0;
+              for (int p = 0; p < k; ++p)
+                s += static_cast<double>(ta ? a[p * m + i] : a[i * k + p]) *
+                     (tb ? b[j * k + p] : b[p * n + j]);
+              ASSERT_NEAR(c[i * n + j], s, 1e-3)
+                  << kernel << " ta " << ta << " tb " << tb << " acc " << acc;
+            }
+        }
+  EXPECT_GE(ran, 8);  // at least the generic kernel
+  std::printf("  GEMM kernel in use: %s\n", GemmKernel());
 }
 
 TEST(Optim, AdamFollowsPyTorch) {
