@@ -99,14 +99,6 @@ void Conv2d3x3::InitOrthogonal(float gain, Rng& rng) {
   b_->value.SetZero();
 }
 
-void Conv2d3x3::RepackWeight() {
-  wp_.resize(out_, 9 * in_);
-  const float* w = w_->value.data();
-  for (int o = 0; o < out_; ++o)
-    for (int c = 0; c < in_; ++c)
-      for (int k = 0; k < 9; ++k) wp_(o, k * in_ + c) = w[(o * in_ + c) * 9 + k];
-}
-
 void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
   const int N = x.dim(0), X = x.dim(1), Y = x.dim(2);
   col.setZero(static_cast<int64_t>(N) * X * Y, 9 * in_);
@@ -121,8 +113,10 @@ void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
           for (int ky = 0; ky < 3; ++ky) {
             int sj = j + ky - 1;
             if (sj < 0 || sj >= Y) continue;
+            // Columns in PyTorch's weight order (channel, kx, ky), so the weight is used as is.
             const float* s = src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * in_;
-            std::copy(s, s + in_, row + (kx * 3 + ky) * in_);
+            float* r = row + kx * 3 + ky;
+            for (int c = 0; c < in_; ++c) r[c * 9] = s[c];
           }
         }
       }
@@ -131,11 +125,10 @@ void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
 void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
   GOAT_CHECK(x.rank() == 4 && x.dim(3) == in_,
              "Conv2d3x3: input must be [N, X, Y, " + std::to_string(in_) + "]");
-  RepackWeight();
   Im2Col(x, col_);
   y.Resize({x.dim(0), x.dim(1), x.dim(2), out_});
   const int rows = static_cast<int>(col_.rows());
-  Gemm(false, true, rows, out_, 9 * in_, col_.data(), wp_.data(), y.data(), false);
+  Gemm(false, true, rows, out_, 9 * in_, col_.data(), w_->value.data(), y.data(), false);
   y.Mat(rows).rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
   x_ = &x;
 }
@@ -144,16 +137,11 @@ void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
   GOAT_CHECK(x_, "Conv2d3x3::Backward without Forward");
   const int rows = static_cast<int>(col_.rows());
   ConstMatrixMap dY = dy.Mat(rows);
-  Matrix dwp(out_, 9 * in_);
-  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), dwp.data(), false);
-  float* gw = w_->grad.data();
-  for (int o = 0; o < out_; ++o)
-    for (int c = 0; c < in_; ++c)
-      for (int k = 0; k < 9; ++k) gw[(o * in_ + c) * 9 + k] += dwp(o, k * in_ + c);
+  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), w_->grad.data(), true);
   Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) += dY.colwise().sum();
   if (!dx) return;
   Matrix dcol(rows, 9 * in_);
-  Gemm(false, false, rows, 9 * in_, out_, dy.data(), wp_.data(), dcol.data(), false);
+  Gemm(false, false, rows, 9 * in_, out_, dy.data(), w_->value.data(), dcol.data(), false);
   const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2);
   dx->Resize(x_->shape());
   dx->SetZero();
@@ -169,8 +157,8 @@ void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
             int sj = j + ky - 1;
             if (sj < 0 || sj >= Y) continue;
             float* t = d + ((static_cast<int64_t>(n) * X + si) * Y + sj) * in_;
-            const float* s = row + (kx * 3 + ky) * in_;
-            for (int c = 0; c < in_; ++c) t[c] += s[c];
+            const float* s = row + kx * 3 + ky;
+            for (int c = 0; c < in_; ++c) t[c] += s[c * 9];
           }
         }
       }
@@ -313,7 +301,10 @@ void GRU::InitOrthogonal(Rng& rng) {
 
 void GRU::Step(const Tensor& x, const Tensor& h, Tensor& h_out) {
   const int B = x.dim(0);
-  Matrix gi(B, 3 * h_), gh(B, 3 * h_);
+  Matrix& gi = step_gi_;
+  Matrix& gh = step_gh_;
+  gi.resize(B, 3 * h_);
+  gh.resize(B, 3 * h_);
   Gemm(false, true, B, 3 * h_, in_, x.data(), w_ih_->value.data(), gi.data(), false);
   gi.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_ih_->value.data(), 3 * h_);
   Gemm(false, true, B, 3 * h_, h_, h.data(), w_hh_->value.data(), gh.data(), false);

@@ -53,12 +53,10 @@ class Conv2d3x3 : public Module {
 
  private:
   void Im2Col(const Tensor& x, Matrix& col) const;
-  void RepackWeight();
   int in_, out_;
   Parameter* w_;
   Parameter* b_;
-  Matrix wp_;  // weight repacked to [out, (kx, ky, in)] to match the channels-last columns
-  Matrix col_;
+  Matrix col_;  // im2col of the input: [N·X·Y, in·9], columns in the weight's (in, kx, ky) order
   const Tensor* x_ = nullptr;
 };
 
@@ -138,6 +136,7 @@ class GRU : public Module {
   Tensor hprev_;  // [T, B, H] masked previous hidden state per step
   Tensor gates_;  // [T, B, 3H]: r, z, n
   Tensor ghn_;    // [T, B, H]: U_n h + c_n
+  Matrix step_gi_, step_gh_;
 };
 
 }  // namespace goat::nn
