@@ -99,27 +99,38 @@ void Conv2d3x3::InitOrthogonal(float gain, Rng& rng) {
   b_->value.SetZero();
 }
 
-void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
-  const int N = x.dim(0), X = x.dim(1), Y = x.dim(2);
-  col.setZero(static_cast<int64_t>(N) * X * Y, 9 * in_);
-  const float* src = x.data();
+namespace {
+// Calls tap(output cell, kernel tap kx·3+ky, input cell) for every in-bounds 3×3 tap of every cell
+// of an [N, X, Y] grid (zero padding 1); cells are numbered (n·X + x)·Y + y. Columns of the im2col
+// matrix follow PyTorch's weight order (channel, kx, ky), so the weight is used as it is stored.
+template <typename Tap>
+void ForEachTap(int N, int X, int Y, Tap&& tap) {
   for (int n = 0; n < N; ++n)
     for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j) {
-        float* row = col.data() + ((static_cast<int64_t>(n) * X + i) * Y + j) * 9 * in_;
+      for (int j = 0; j < Y; ++j)
         for (int kx = 0; kx < 3; ++kx) {
           int si = i + kx - 1;
           if (si < 0 || si >= X) continue;
           for (int ky = 0; ky < 3; ++ky) {
             int sj = j + ky - 1;
             if (sj < 0 || sj >= Y) continue;
-            // Columns in PyTorch's weight order (channel, kx, ky), so the weight is used as is.
-            const float* s = src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * in_;
-            float* r = row + kx * 3 + ky;
-            for (int c = 0; c < in_; ++c) r[c * 9] = s[c];
+            tap((static_cast<int64_t>(n) * X + i) * Y + j, kx * 3 + ky,
+                (static_cast<int64_t>(n) * X + si) * Y + sj);
           }
         }
-      }
+}
+}  // namespace
+
+void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
+  const int N = x.dim(0), X = x.dim(1), Y = x.dim(2), C = in_;
+  col.setZero(static_cast<int64_t>(N) * X * Y, 9 * C);
+  const float* src = x.data();
+  float* dst = col.data();
+  ForEachTap(N, X, Y, [&](int64_t out, int k, int64_t in) {
+    const float* s = src + in * C;
+    float* r = dst + out * 9 * C + k;
+    for (int c = 0; c < C; ++c) r[c * 9] = s[c];
+  });
 }
 
 void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
@@ -142,26 +153,16 @@ void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
   if (!dx) return;
   Matrix dcol(rows, 9 * in_);
   Gemm(false, false, rows, 9 * in_, out_, dy.data(), w_->value.data(), dcol.data(), false);
-  const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2);
+  const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2), C = in_;
   dx->Resize(x_->shape());
   dx->SetZero();
   float* d = dx->data();
-  for (int n = 0; n < N; ++n)
-    for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j) {
-        const float* row = dcol.data() + ((static_cast<int64_t>(n) * X + i) * Y + j) * 9 * in_;
-        for (int kx = 0; kx < 3; ++kx) {
-          int si = i + kx - 1;
-          if (si < 0 || si >= X) continue;
-          for (int ky = 0; ky < 3; ++ky) {
-            int sj = j + ky - 1;
-            if (sj < 0 || sj >= Y) continue;
-            float* t = d + ((static_cast<int64_t>(n) * X + si) * Y + sj) * in_;
-            const float* s = row + kx * 3 + ky;
-            for (int c = 0; c < in_; ++c) t[c] += s[c * 9];
-          }
-        }
-      }
+  const float* src = dcol.data();
+  ForEachTap(N, X, Y, [&](int64_t out, int k, int64_t in) {
+    const float* r = src + out * 9 * C + k;
+    float* t = d + in * C;
+    for (int c = 0; c < C; ++c) t[c] += r[c * 9];
+  });
 }
 
 // ---------------------------------------------------------------------------------------------
