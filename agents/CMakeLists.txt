@@ -22,6 +22,7 @@ goat_add_library(goat_agents
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 # The GEMM kernels per instruction set; gemm.cc picks one at run time (never -march=native).
+# GCC 12 warns about its own AVX-512 headers (an intentionally self-initialised __Y).
 set_source_files_properties(nn/gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
 set_source_files_properties(nn/gemm_avx512.cc PROPERTIES COMPILE_OPTIONS
-                            "-mavx512f;-mavx512dq;-mavx2;-mfma;-Wno-maybe-uninitialized")
+                            "-mavx512f;-mavx512dq;-mavx2;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")

@@ -26,7 +26,7 @@ function(goat_target_settings target)
   endif()
   if(GOAT_NATIVE)
     # GCC 12 reports false maybe-uninitialized warnings inside its own AVX-512 headers.
-    target_compile_options(${target} PRIVATE -march=native -Wno-maybe-uninitialized)
+    target_compile_options(${target} PRIVATE -march=native -Wno-maybe-uninitialized -Wno-uninitialized)
   endif()
   if(GOAT_SANITIZE_FLAGS)
     target_compile_options(${target} PRIVATE ${GOAT_SANITIZE_FLAGS})
