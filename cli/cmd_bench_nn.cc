@@ -100,6 +100,7 @@ int RunBenchNn(const NnArgs& a) {
   double g_conv2 = GemmGflops(B * P, 9 * 32, 64, a.seconds / 4);
   double g_conv3 = GemmGflops(B * P, 9 * 64, 32, a.seconds / 4);
   double g_fc1 = GemmGflops(B, 32 * P, 64, a.seconds / 4);
+  double g_gru = GemmGflops(B, 64, 3 * 64, a.seconds / 4);
 
   // Latency of one action at batch 1: encode the state, one recurrent step, sample.
   overcooked::State s = L.start_state();
@@ -178,7 +179,8 @@ int RunBenchNn(const NnArgs& a) {
       "%lld "
       "parameters\",\"gemm_256_gflops\":%.1f,\"gemm_cooperator_b256_gflops\":{\"conv1\":%.1f,"
       "\"conv2\":%.1f,"
-      "\"conv3\":%.1f,\"fc1\":%.1f},\"act_latency_us_batch1\":{\"mean\":%.1f,\"p99\":%.1f},"
+      "\"conv3\":%.1f,\"fc1\":%.1f,\"gru\":%.1f},\"act_latency_us_batch1\":{\"mean\":%.1f,\"p99\":%"
+      ".1f},"
       "\"forward_samples_per_s_b256\":%.0f,\"forward_samples_per_s_b4096\":%.0f,\"train_samples_"
       "per_s\":%.0f,"
       "\"torch\":%s}\n",
