@@ -186,7 +186,8 @@ int RunBenchNn(const NnArgs& a) {
       "\"torch\":%s}\n",
       L.name().c_str(), a.threads, nn::GemmKernel(),
       static_cast<long long>(rep.nets[0]->NumParameters()), gemm256, g_conv1, g_conv2, g_conv3,
-      g_fc1, lat_mean, lat_p99, fwd256, fwd4096, train, torch.empty() ? "null" : torch.c_str());
+      g_fc1, g_gru, lat_mean, lat_p99, fwd256, fwd4096, train,
+      torch.empty() ? "null" : torch.c_str());
   return 0;
 }
 
