@@ -122,15 +122,29 @@ void ForEachTap(int N, int X, int Y, Tap&& tap) {
 }  // namespace
 
 void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
+  // Row by row with contiguous writes: for each output cell gather its nine taps (zero outside the
+  // grid), then write channel-major (c, kx·3+ky). This is the hot spot of a batch-1 action.
   const int N = x.dim(0), X = x.dim(1), Y = x.dim(2), C = in_;
-  col.setZero(static_cast<int64_t>(N) * X * Y, 9 * C);
+  col.resize(static_cast<int64_t>(N) * X * Y, 9 * C);
+  static const std::vector<float> kZeros(4096, 0.f);
+  GOAT_CHECK(C <= 4096, "Conv2d3x3: too many input channels");
   const float* src = x.data();
   float* dst = col.data();
-  ForEachTap(N, X, Y, [&](int64_t out, int k, int64_t in) {
-    const float* s = src + in * C;
-    float* r = dst + out * 9 * C + k;
-    for (int c = 0; c < C; ++c) r[c * 9] = s[c];
-  });
+  for (int n = 0; n < N; ++n)
+    for (int i = 0; i < X; ++i)
+      for (int j = 0; j < Y; ++j) {
+        const float* taps[9];
+        for (int kx = 0; kx < 3; ++kx)
+          for (int ky = 0; ky < 3; ++ky) {
+            int si = i + kx - 1, sj = j + ky - 1;
+            bool inside = si >= 0 && si < X && sj >= 0 && sj < Y;
+            taps[kx * 3 + ky] =
+                inside ? src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * C : kZeros.data();
+          }
+        float* row = dst + ((static_cast<int64_t>(n) * X + i) * Y + j) * 9 * C;
+        for (int c = 0; c < C; ++c)
+          for (int k = 0; k < 9; ++k) *row++ = taps[k][c];
+      }
 }
 
 void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
