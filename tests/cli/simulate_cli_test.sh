@@ -20,19 +20,23 @@ expect_error() {
 }
 
 "$GOAT" --help >"$tmp/help" 2>&1 || bad "goat --help failed"
-for sub in simulate layouts bench; do grep -q "$sub" "$tmp/help" || bad "--help does not list $sub"; done
+for sub in simulate layouts bench eval agents; do grep -q "$sub" "$tmp/help" || bad "--help does not list $sub"; done
 for sub in "simulate" "layouts" "bench env"; do $GOAT $sub --help >/dev/null 2>&1 || bad "goat $sub --help failed"; done
 ok
 
-# The contract: one JSON line per step, t counting from the start state's timestep.
+# The contract: one JSON line per step, t counting from the start state's timestep. (Bash pattern
+# matching rather than pipes into head/grep -q: with pipefail an early-closing reader can fail the
+# writer with SIGPIPE.)
 out=$(printf '[0, 4]\n\n[5, 5]\n' | "$GOAT" simulate --layout cramped_room --encodings lossless,featurize)
-[ "$(printf '%s\n' "$out" | wc -l)" = 2 ] || bad "simulate printed $(printf '%s\n' "$out" | wc -l) lines for 2 actions"
-printf '%s\n' "$out" | head -1 | grep -q '^{"t":0,"state":{"players":\[{"position":\[1,1\],"orientation":\[0,-1\]' || bad "first record: ${out:0:120}"
-printf '%s\n' "$out" | grep -q '"featurize":\[\[' || bad "featurize missing"
-printf '%s\n' "$out" | grep -q '"lossless":\[{"shape":\[5,4,26\]' || bad "lossless missing"
+lines=$(printf '%s\n' "$out" | wc -l)
+[ "$lines" = 2 ] || bad "simulate printed $lines lines for 2 actions"
+first=${out%%$'\n'*}
+[[ $first == '{"t":0,"state":{"players":[{"position":[1,1],"orientation":[0,-1]'* ]] || bad "first record: ${first:0:120}"
+[[ $out == *'"featurize":[['* ]] || bad "featurize missing"
+[[ $out == *'"lossless":[{"shape":[5,4,26]'* ]] || bad "lossless missing"
 ok
 start=$(printf '' | "$GOAT" simulate --layout cramped_room --emit-start-state --encodings phi)
-printf '%s' "$start" | grep -q '"start":true' || bad "--emit-start-state: $start"
+[[ $start == *'"start":true'* ]] || bad "--emit-start-state: $start"
 ok
 
 expect_error "non-JSON line" "line 2:" '[0, 0]\nnot json\n' simulate --layout cramped_room
