@@ -1,5 +1,6 @@
 #include "agents/eval.h"
 
+#include <array>
 #include <cmath>
 #include <memory>
 
@@ -43,9 +44,13 @@ EvalResult Evaluate(const Layout& layout, const std::string& agent_a, const std:
   std::vector<double> ret(total), soups(total);
   ThreadPool pool(o.threads);
   pool.ParallelFor(o.threads, [&](int chunk) {
+    // Agents are built once per thread and seat order (a checkpoint is read once, not per
+    // episode); Reset starts each episode afresh.
+    std::vector<std::array<std::unique_ptr<Agent>, 2>> agents(orders);
     for (int e = chunk; e < total; e += o.threads) {
       const SeatOrderResult& so = result.orders[e / o.episodes];
-      std::unique_ptr<Agent> seat[2] = {MakeAgent(so.seat0), MakeAgent(so.seat1)};
+      auto& seat = agents[e / o.episodes];
+      if (!seat[0]) seat = {MakeAgent(so.seat0), MakeAgent(so.seat1)};
       Rng rng(o.seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(e) + 1);
       seat[0]->Reset(layout, 0);
       seat[1]->Reset(layout, 1);

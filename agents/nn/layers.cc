@@ -4,18 +4,12 @@
 #include <cmath>
 
 #include "agents/nn/gemm.h"
+#include "agents/nn/heads.h"
 #include "game/check.h"
 
 namespace goat::nn {
 
 namespace {
-
-float Gaussian(Rng& rng) {
-  // Box–Muller; one draw per call keeps streams simple.
-  double u1 = rng.Uniform(), u2 = rng.Uniform();
-  if (u1 < 1e-300) u1 = 1e-300;
-  return static_cast<float>(std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2));
-}
 
 inline float Sigmoid(float v) { return 1.f / (1.f + std::exp(-v)); }
 
@@ -28,7 +22,7 @@ void InitOrthogonal(Tensor& w, float gain, Rng& rng) {
   const int64_t r = transpose ? cols : rows, c = transpose ? rows : cols;
   Eigen::MatrixXd a(r, c);
   for (int64_t i = 0; i < r; ++i)
-    for (int64_t j = 0; j < c; ++j) a(i, j) = Gaussian(rng);
+    for (int64_t j = 0; j < c; ++j) a(i, j) = StandardNormal(rng);
   Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
   Eigen::MatrixXd q = qr.householderQ() * Eigen::MatrixXd::Identity(r, c);
   Eigen::MatrixXd rr = qr.matrixQR().topLeftCorner(c, c).triangularView<Eigen::Upper>();
