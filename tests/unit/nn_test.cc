@@ -12,20 +12,13 @@
 #include "agents/nn/optim.h"
 #include "agents/nn/safetensors.h"
 #include "game/check.h"
+#include "tests/support/nn_helpers.h"
 
 namespace goat::nn {
 namespace {
 
-void Randomize(Tensor& t, Rng& rng, float scale = 1.f) {
-  for (int64_t i = 0; i < t.size(); ++i) t[i] = scale * StandardNormal(rng);
-}
-
-// Σ y ⊙ r in double.
-double Dot(const Tensor& y, const Tensor& r) {
-  double s = 0;
-  for (int64_t i = 0; i < y.size(); ++i) s += static_cast<double>(y[i]) * r[i];
-  return s;
-}
+using testing::Dot;
+using testing::Randomize;
 
 struct Probe {
   std::string name;

@@ -8,20 +8,15 @@
 #include "agents/nn/heads.h"
 #include "agents/nn/safetensors.h"
 #include "game/check.h"
+#include "tests/support/nn_helpers.h"
 
 namespace goat::agents {
 namespace {
 
 using nn::Tensor;
 
-void Randomize(Tensor& t, Rng& rng, float scale = 1.f) {
-  for (int64_t i = 0; i < t.size(); ++i) t[i] = scale * nn::StandardNormal(rng);
-}
-double Dot(const Tensor& y, const Tensor& r) {
-  double s = 0;
-  for (int64_t i = 0; i < y.size(); ++i) s += static_cast<double>(y[i]) * r[i];
-  return s;
-}
+using testing::Dot;
+using testing::Randomize;
 
 TEST(Policy, ParameterCountsMatchThePaperNetworks) {
   // algorithms §2.1.1 states actor 160,134 / 139,654 and critic 167,873 / 147,393 (CC 8×5 / MSC
