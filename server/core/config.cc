@@ -1,0 +1,196 @@
+#include "server/core/config.h"
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "agents/agent.h"
+#include "game/check.h"
+#include "game/overcooked.h"
+
+namespace goat::server {
+namespace {
+
+using nlohmann::json;
+
+[[noreturn]] void Fail(const std::string& source, const std::string& key, const std::string& what) {
+  throw InputError(source + ": key '" + key + "': " + what);
+}
+
+int Int(const json& v, const std::string& source, const std::string& key, int lo, int hi) {
+  if (!v.is_number_integer() || v.get<int64_t>() < lo || v.get<int64_t>() > hi)
+    Fail(source, key, "must be an integer from " + std::to_string(lo) + " to " + std::to_string(hi));
+  return static_cast<int>(v.get<int64_t>());
+}
+bool Bool(const json& v, const std::string& source, const std::string& key) {
+  if (!v.is_boolean()) Fail(source, key, "must be true or false");
+  return v.get<bool>();
+}
+std::string Str(const json& v, const std::string& source, const std::string& key) {
+  if (!v.is_string()) Fail(source, key, "must be a string");
+  return v.get<std::string>();
+}
+
+bool IsBundled(const std::string& name) { return overcooked::BundledLayoutText(name) != nullptr; }
+
+}  // namespace
+
+ServerConfig DefaultServerConfig() {
+  ServerConfig c;
+  c.layouts = {{"counter_circuit_o_1order", true},
+               {"diverse_counter_circuit_6x5", true},
+               {"cramped_room", std::nullopt}};
+  c.agents = {{"greedy", "Greedy chef (scripted)", {}},
+              {"random", "Random (scripted)", {}},
+              {"stay", "Stays put (scripted)", {}}};
+  // Every bundled checkpoint: <root>/<layout>/<algorithm>/seed<k>/config.json.
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path root = agents::CheckpointRoot();
+  if (fs::is_directory(root, ec)) {
+    std::vector<AgentOffer> found;
+    for (const auto& layout : fs::directory_iterator(root, ec)) {
+      if (!layout.is_directory() || !IsBundled(layout.path().filename().string())) continue;
+      for (const auto& algo : fs::directory_iterator(layout.path(), ec)) {
+        if (!algo.is_directory()) continue;
+        for (const auto& seed : fs::directory_iterator(algo.path(), ec)) {
+          if (!fs::is_regular_file(seed.path() / "config.json", ec)) continue;
+          const std::string l = layout.path().filename().string();
+          const std::string a = algo.path().filename().string();
+          const std::string s = seed.path().filename().string();
+          found.push_back({a + ":" + l + ":" + s, a + " (" + s + ")", {l}});
+        }
+      }
+    }
+    std::sort(found.begin(), found.end(),
+              [](const AgentOffer& x, const AgentOffer& y) { return x.name < y.name; });
+    c.agents.insert(c.agents.end(), found.begin(), found.end());
+  }
+  if (const char* t = std::getenv("GOAT_ADMIN_TOKEN"); t && *t) c.admin_token = t;
+  return c;
+}
+
+ServerConfig ParseServerConfig(const std::string& text, const std::string& source) {
+  json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) throw InputError(source + ": not valid JSON");
+  if (!j.is_object()) throw InputError(source + ": the config must be a JSON object");
+  ServerConfig c = DefaultServerConfig();
+  for (const auto& [k, v] : j.items()) {
+    if (k == "host") {
+      c.host = Str(v, source, k);
+    } else if (k == "port") {
+      c.port = Int(v, source, k, 0, 65535);
+    } else if (k == "free_play") {
+      c.free_play = Bool(v, source, k);
+    } else if (k == "bots") {
+      c.bots = Bool(v, source, k);
+    } else if (k == "bot_token") {
+      c.bot_token = Str(v, source, k);
+    } else if (k == "tick_ms") {
+      c.tick_ms = Int(v, source, k, 50, 2000);
+    } else if (k == "horizon") {
+      c.horizon = Int(v, source, k, 1, 100000);
+    } else if (k == "countdown_ms") {
+      c.countdown_ms = Int(v, source, k, 0, 60000);
+    } else if (k == "agent_grace_ms") {
+      c.agent_grace_ms = Int(v, source, k, 0, 2000);
+    } else if (k == "lockstep_timeout_ms") {
+      c.lockstep_timeout_ms = Int(v, source, k, 10, 600000);
+    } else if (k == "max_games") {
+      c.max_games = Int(v, source, k, 1, 100000);
+    } else if (k == "max_connections") {
+      c.max_connections = Int(v, source, k, 1, 200000);
+    } else if (k == "max_connections_per_ip") {
+      c.max_connections_per_ip = Int(v, source, k, 1, 200000);
+    } else if (k == "threads") {
+      c.threads = Int(v, source, k, 0, 256);
+    } else if (k == "record_free_play") {
+      c.record_free_play = Bool(v, source, k);
+    } else if (k == "replays_dir") {
+      c.replays_dir = Str(v, source, k);
+    } else if (k == "static_dir") {
+      c.static_dir = Str(v, source, k);
+    } else if (k == "layouts") {
+      if (!v.is_array() || v.empty()) Fail(source, k, "must be a non-empty list");
+      c.layouts.clear();
+      for (size_t i = 0; i < v.size(); ++i) {
+        const std::string key = k + "[" + std::to_string(i) + "]";
+        LayoutOffer o;
+        if (v[i].is_string()) {
+          o.name = v[i].get<std::string>();
+        } else if (v[i].is_object()) {
+          for (const auto& [lk, lv] : v[i].items()) {
+            if (lk == "name") {
+              o.name = Str(lv, source, key + ".name");
+            } else if (lk == "old_dynamics") {
+              o.old_dynamics = Bool(lv, source, key + ".old_dynamics");
+            } else {
+              Fail(source, key + "." + lk, "unknown key (known: name, old_dynamics)");
+            }
+          }
+        } else {
+          Fail(source, key, "must be a layout name or {\"name\", \"old_dynamics\"}");
+        }
+        if (!IsBundled(o.name)) Fail(source, key, "'" + o.name + "' is not a bundled layout");
+        c.layouts.push_back(o);
+      }
+    } else if (k == "agents") {
+      if (!v.is_array() || v.empty()) Fail(source, k, "must be a non-empty list");
+      c.agents.clear();
+      for (size_t i = 0; i < v.size(); ++i) {
+        const std::string key = k + "[" + std::to_string(i) + "]";
+        AgentOffer o;
+        if (v[i].is_string()) {
+          o.name = v[i].get<std::string>();
+        } else if (v[i].is_object()) {
+          for (const auto& [ak, av] : v[i].items()) {
+            if (ak == "name") {
+              o.name = Str(av, source, key + ".name");
+            } else if (ak == "label") {
+              o.label = Str(av, source, key + ".label");
+            } else if (ak == "layouts") {
+              if (!av.is_array()) Fail(source, key + ".layouts", "must be a list of layout names");
+              for (const auto& l : av) {
+                std::string name = Str(l, source, key + ".layouts");
+                if (!IsBundled(name))
+                  Fail(source, key + ".layouts", "'" + name + "' is not a bundled layout");
+                o.layouts.push_back(name);
+              }
+            } else {
+              Fail(source, key + "." + ak, "unknown key (known: name, label, layouts)");
+            }
+          }
+        } else {
+          Fail(source, key, "must be an agent name or {\"name\", \"label\", \"layouts\"}");
+        }
+        if (o.name.empty()) Fail(source, key + ".name", "missing");
+        try {
+          (void)agents::MakeAgent(o.name);  // resolvable now, not at the first game
+        } catch (const InputError& e) {
+          Fail(source, key, e.what());
+        }
+        if (o.label.empty()) o.label = o.name;
+        c.agents.push_back(o);
+      }
+    } else {
+      Fail(source, k,
+           "unknown key (known: host, port, free_play, bots, bot_token, tick_ms, horizon, "
+           "countdown_ms, agent_grace_ms, lockstep_timeout_ms, max_games, max_connections, "
+           "max_connections_per_ip, threads, record_free_play, replays_dir, static_dir, layouts, "
+           "agents)");
+    }
+  }
+  return c;
+}
+
+ServerConfig LoadServerConfig(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError("cannot read config file " + path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ParseServerConfig(ss.str(), path);
+}
+
+}  // namespace goat::server

@@ -1,0 +1,185 @@
+// One game of the server (spec server-and-study §1): seats bound to connections or embedded
+// agents, the deadline-based tick, input queues, lockstep mode, messages to every viewer and the
+// step record. No sockets and no clock reads: the caller passes `now` and wakes the game at
+// NextWake(), so tests drive it with a fake clock. Not thread-safe; the caller serialises every
+// call (the network layer runs each game on its own strand).
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "agents/agent.h"
+#include "game/overcooked.h"
+#include "game/rng.h"
+#include "server/core/metrics.h"
+
+namespace goat::server {
+
+using Clock = std::chrono::steady_clock;
+using TimePoint = Clock::time_point;
+
+// Receives a game's messages: a connection, or a fake in tests. Send is called on the game's
+// context and must not block; `control` messages must never be dropped, non-control (`state`)
+// messages may be coalesced so only the newest unsent one is kept.
+class Viewer {
+ public:
+  virtual ~Viewer() = default;
+  virtual void Send(std::shared_ptr<const std::string> message, bool control) = 0;
+};
+
+// An AI seat played inside the server. Begin starts the computation of the action for a state;
+// Ready returns it once computed, without consuming it (an embedded agent is ready at once, a
+// remote one later).
+class SeatAgent {
+ public:
+  virtual ~SeatAgent() = default;
+  virtual std::string name() const = 0;
+  virtual void Reset(const overcooked::Layout& layout, int seat) = 0;
+  virtual void Begin(const overcooked::State& state) = 0;
+  virtual std::optional<int> Ready() const = 0;
+};
+// Wraps a registry agent; its random generator is seeded with `seed`.
+std::unique_ptr<SeatAgent> MakeEmbeddedAgent(std::unique_ptr<agents::Agent> agent, uint64_t seed);
+
+struct GameConfig {
+  std::string id;
+  std::shared_ptr<const overcooked::Layout> layout;
+  int horizon = 400;
+  int tick_ms = 150;
+  int countdown_ms = 3000;
+  int agent_grace_ms = 20;
+  int lockstep_timeout_ms = 10000;
+  int queue_capacity = 2;
+  bool lockstep = false;
+  uint64_t seed = 0;
+  bool record = false;
+  std::string trial_id;  // defaults to id
+  Metrics* metrics = nullptr;  // optional, shared by every game of a server
+};
+
+enum class SeatKind { kOpen, kHuman, kBot, kAgent };
+
+struct SeatInit {
+  SeatKind kind = SeatKind::kOpen;
+  std::unique_ptr<SeatAgent> agent;  // kAgent
+  std::shared_ptr<Viewer> viewer;    // kHuman / kBot
+  bool detail = false;
+  std::string player_id;  // recorded as player_k_id
+};
+
+enum class ActionOutcome { kQueued, kDropped, kStale, kDuplicate, kNotPlaying, kNotYourSeat };
+
+class Game {
+ public:
+  Game(GameConfig config, std::vector<SeatInit> seats);
+  ~Game();
+  Game(const Game&) = delete;
+  Game& operator=(const Game&) = delete;
+
+  const std::string& id() const { return config_.id; }
+  const GameConfig& config() const { return config_; }
+  const overcooked::Layout& layout() const { return *config_.layout; }
+  const overcooked::State& state() const { return state_; }
+  int timestep() const { return state_.timestep; }
+  double score() const { return score_; }
+  bool waiting_for_players() const;
+  bool started() const { return phase_ != Phase::kWaiting; }
+  bool over() const { return phase_ == Phase::kOver; }
+  const std::string& over_reason() const { return over_reason_; }
+  SeatKind seat_kind(int seat) const { return seats_[seat].kind; }
+  const std::string& seat_agent_name(int seat) const { return seats_[seat].agent_name; }
+
+  // Binds an open seat (the given one, or the first open) to a connection; returns the seat or
+  // -1 if none is open.
+  int Join(std::shared_ptr<Viewer> viewer, std::optional<int> seat, bool detail, SeatKind kind,
+           const std::string& player_id);
+  void AddSpectator(std::shared_ptr<Viewer> viewer);
+  // Starts the round: game_start to every viewer, countdown (none in lockstep).
+  void Start(TimePoint now);
+  // Input from the connection `viewer` (queue rules §1.3, lockstep rules §1.2).
+  ActionOutcome OnAction(const Viewer* viewer, int action, bool repeat, std::optional<int64_t> t,
+                         TimePoint now);
+  // When the caller must call OnWake next; nullopt while nothing is scheduled.
+  std::optional<TimePoint> NextWake() const;
+  // Does whatever is due at `now` (a tick, an agent grace expiry, a lockstep time-out).
+  void OnWake(TimePoint now);
+  // A connection left or dropped: a player's departure ends the game (`left` to it if it asked,
+  // `partner_left` to the others); a spectator is just removed. Returns true if it was in the game.
+  bool RemoveViewer(const Viewer* viewer, bool send_left, TimePoint now);
+  // Ends the game now with `reason` (e.g. "server_shutdown", "aborted").
+  void End(const std::string& reason, TimePoint now);
+  bool HasViewer(const Viewer* viewer) const;
+  int num_viewers() const { return static_cast<int>(viewers_.size()); }
+
+  // Step records (JSON lines, overcooked_ai human-data schema plus extras), when recording.
+  const std::vector<std::string>& record() const { return record_; }
+  std::vector<std::string> TakeRecord() { return std::move(record_); }
+  // Tick lateness of every realtime step so far, milliseconds.
+  const std::vector<float>& lateness_ms() const { return lateness_ms_; }
+  int deadline_misses() const { return deadline_misses_; }
+  int dropped_inputs() const { return dropped_inputs_; }
+
+  // Called once when the game is over (after game_over was sent).
+  std::function<void(Game&)> on_over;
+
+ private:
+  enum class Phase { kWaiting, kRunning, kOver };
+  struct Seat {
+    SeatKind kind = SeatKind::kOpen;
+    std::unique_ptr<SeatAgent> agent;
+    std::string agent_name;
+    std::string player_id;
+    std::deque<int> queue;           // realtime input queue
+    std::optional<int> lockstep_action;
+  };
+  struct ViewerEntry {
+    std::shared_ptr<Viewer> viewer;
+    std::vector<int> seats;
+    bool detail = false;
+  };
+
+  void Broadcast(const std::string& plain, const std::string& detailed, bool control);
+  void SendGameStart(ViewerEntry& v);
+  std::string GameStartJson(const std::vector<int>& you) const;
+  void DoStep(TimePoint now, double late_ms);
+  void BeginAgents();
+  bool LockstepComplete() const;
+  void Finish(const std::string& reason, const Viewer* leaver);
+  ViewerEntry* FindViewer(const Viewer* v);
+  const ViewerEntry* FindViewer(const Viewer* v) const;
+
+  GameConfig config_;
+  std::vector<Seat> seats_;
+  std::vector<ViewerEntry> viewers_;
+  std::string layout_json_;   // {"name", "title", ...} of game_start
+  std::string terrain_json_;  // the terrain matrix
+  overcooked::State state_;
+  double score_ = 0;
+  Phase phase_ = Phase::kWaiting;
+  std::string over_reason_;
+  TimePoint t0_{};             // end of the countdown (realtime) or start (lockstep)
+  TimePoint next_tick_{};      // deadline of the next realtime tick / lockstep time-out
+  std::optional<TimePoint> grace_until_;  // waiting for a late agent
+  double pending_late_ms_ = 0;
+  int lockstep_timeouts_ = 0;
+  std::vector<std::string> record_;
+  std::vector<float> lateness_ms_;
+  int deadline_misses_ = 0;
+  int dropped_inputs_ = 0;
+};
+
+// "Counter Circuit" for counter_circuit_o_1order, "Multi-Strategy Counter" for
+// diverse_counter_circuit_6x5, else the name title-cased.
+std::string LayoutTitle(const std::string& name);
+// The layout object of game_start: {name, title, width, height, terrain, old_dynamics}.
+std::string LayoutJson(const overcooked::Layout& layout);
+// Appends a number as JSON (integers without a fraction; non-finite as null).
+void AppendNumber(std::string& out, double x);
+
+}  // namespace goat::server

@@ -1,0 +1,243 @@
+#include "server/core/lobby.h"
+
+#include <chrono>
+#include <ctime>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "game/check.h"
+
+namespace goat::server {
+namespace ov = goat::overcooked;
+
+Lobby::Lobby(ServerConfig config, HostFactory hosts, std::function<TimePoint()> clock,
+             Metrics* metrics)
+    : config_(std::move(config)),
+      hosts_(std::move(hosts)),
+      clock_(std::move(clock)),
+      metrics_(metrics),
+      replays_(std::make_unique<ReplayWriter>(config_.replays_dir)),
+      id_rng_(std::random_device{}() ^ (static_cast<uint64_t>(std::random_device{}()) << 32)) {}
+
+Lobby::~Lobby() = default;
+
+std::string Lobby::NewGameId() {
+  static const char* kHex = "0123456789abcdef";
+  std::string id;
+  do {
+    id = "g";
+    uint64_t x = id_rng_.Next();
+    for (int i = 0; i < 12; ++i) id += kHex[(x >> (4 * i)) & 15];
+  } while (games_.count(id));
+  return id;
+}
+
+std::shared_ptr<const ov::Layout> Lobby::LayoutFor(const std::string& name,
+                                                   std::optional<bool> old_dynamics,
+                                                   std::string* error) {
+  // Only bundled layout names, never paths (spec §5.5).
+  if (!ov::BundledLayoutText(name)) {
+    std::string known;
+    for (const auto& l : ov::BundledLayoutNames()) known += (known.empty() ? "" : ", ") + l;
+    *error = "unknown layout '" + name + "' (known: " + known + ")";
+    return nullptr;
+  }
+  if (!old_dynamics) {
+    for (const auto& o : config_.layouts)
+      if (o.name == name) old_dynamics = o.old_dynamics;
+  }
+  const int key = old_dynamics ? (*old_dynamics ? 1 : 0) : -1;
+  auto it = layouts_.find({name, key});
+  if (it != layouts_.end()) return it->second;
+  ov::LayoutOptions opts;
+  opts.old_dynamics = old_dynamics;
+  try {
+    auto layout = std::make_shared<const ov::Layout>(ov::Layout::Load(name, opts));
+    layouts_[{name, key}] = layout;
+    return layout;
+  } catch (const InputError& e) {
+    *error = e.what();
+    return nullptr;
+  }
+}
+
+Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewer>& creator,
+                             bool creator_is_bot, const std::string& player_id) {
+  Created out;
+  auto fail = [&](ErrorCode code, std::string message) {
+    out.error = ProtocolError{code, std::move(message), m.id};
+    return out;
+  };
+  int me = 0, open = 0;
+  for (const auto& s : m.seats) {
+    me += s.kind == SeatKindSpec::kMe;
+    open += s.kind == SeatKindSpec::kOpen;
+  }
+  if (me > 1) return fail(ErrorCode::kBadMessage, "field 'seats': at most one seat of kind me");
+  if (m.lockstep && !creator_is_bot && me > 0)
+    return fail(ErrorCode::kNotAllowed, "lockstep games are for bots only (no human seat)");
+
+  std::vector<std::pair<std::string, std::unique_ptr<agents::Agent>>> made(m.seats.size());
+  for (size_t i = 0; i < m.seats.size(); ++i) {
+    if (m.seats[i].kind != SeatKindSpec::kAgent) continue;
+    const std::string& name = m.seats[i].agent;
+    const AgentOffer* offer = nullptr;
+    for (const auto& a : config_.agents)
+      if (a.name == name) offer = &a;
+    bool layout_ok = offer && (offer->layouts.empty() ||
+                               std::find(offer->layouts.begin(), offer->layouts.end(), m.layout) !=
+                                   offer->layouts.end());
+    if (!layout_ok) {
+      std::string known;
+      for (const auto& a : config_.agents)
+        if (a.layouts.empty() ||
+            std::find(a.layouts.begin(), a.layouts.end(), m.layout) != a.layouts.end())
+          known += (known.empty() ? "" : ", ") + a.name;
+      return fail(ErrorCode::kBadAgent, "field 'seats[" + std::to_string(i) + "].agent': agent '" +
+                                            name + "' is not offered on " + m.layout +
+                                            " (offered: " + known + ")");
+    }
+    try {
+      made[i] = {name, agents::MakeAgent(name)};
+    } catch (const InputError& e) {
+      return fail(ErrorCode::kBadAgent, e.what());
+    }
+  }
+
+  std::lock_guard<std::mutex> lock(mu_);
+  std::string layout_error;
+  auto layout = LayoutFor(m.layout, m.old_dynamics, &layout_error);
+  if (!layout) return fail(ErrorCode::kBadLayout, layout_error);
+  if (layout->num_players() != 2)
+    return fail(ErrorCode::kBadLayout, "layout '" + m.layout + "' is not a two-player layout");
+  if (static_cast<int>(games_.size()) >= config_.max_games)
+    return fail(ErrorCode::kCapacity, "the server is full (" + std::to_string(config_.max_games) +
+                                          " games); try again shortly");
+
+  GameConfig gc;
+  gc.id = NewGameId();
+  gc.layout = layout;
+  gc.horizon = m.horizon.value_or(config_.horizon);
+  gc.tick_ms = m.tick_ms.value_or(config_.tick_ms);
+  gc.countdown_ms = config_.countdown_ms;
+  gc.agent_grace_ms = config_.agent_grace_ms;
+  gc.lockstep_timeout_ms = config_.lockstep_timeout_ms;
+  gc.lockstep = m.lockstep;
+  gc.seed = m.seed.value_or(id_rng_.Next() >> 11);
+  gc.record = m.record.value_or(!creator_is_bot && config_.record_free_play);
+  gc.metrics = metrics_;
+  std::vector<SeatInit> seats(m.seats.size());
+  Rng seeds(gc.seed);
+  for (size_t i = 0; i < m.seats.size(); ++i) {
+    switch (m.seats[i].kind) {
+      case SeatKindSpec::kMe:
+        seats[i].kind = creator_is_bot ? SeatKind::kBot : SeatKind::kHuman;
+        seats[i].viewer = creator;
+        seats[i].detail = m.detail;
+        seats[i].player_id = player_id;
+        break;
+      case SeatKindSpec::kAgent:
+        seats[i].kind = SeatKind::kAgent;
+        seats[i].agent = MakeEmbeddedAgent(std::move(made[i].second), seeds.Fork(i + 1).Next());
+        seats[i].player_id = "ai:" + made[i].first;
+        break;
+      case SeatKindSpec::kOpen:
+        seats[i].kind = SeatKind::kOpen;
+        break;
+    }
+  }
+  auto live = std::make_shared<LiveGame>();
+  live->id = gc.id;
+  live->layout = m.layout;
+  live->game = std::make_shared<Game>(std::move(gc), std::move(seats));
+  if (me == 0) live->game->AddSpectator(creator);  // agent vs agent (or open seats): watch
+  live->open_for_join = open > 0;
+  std::weak_ptr<LiveGame> weak = live;
+  live->host = hosts_([this, weak] {
+    auto l = weak.lock();
+    if (!l || l->over) return;
+    l->game->OnWake(clock_());
+    l->host->Arm(l->game->NextWake());
+  });
+  live->game->on_over = [this, weak](Game&) {
+    if (auto l = weak.lock()) OnOver(l);
+  };
+  games_[live->id] = live;
+  out.live = live;
+  return out;
+}
+
+void Lobby::OnOver(const std::shared_ptr<LiveGame>& live) {
+  live->over = true;
+  live->host->Arm(std::nullopt);
+  Game& g = *live->game;
+  if (g.config().record && !g.record().empty()) {
+    std::time_t now = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&now, &tm);
+    char stamp[32];
+    std::strftime(stamp, sizeof stamp, "%Y%m%dT%H%M%SZ", &tm);
+    replays_->Save(std::string(stamp) + "_" + g.layout().name() + "_" + g.id() + ".jsonl",
+                   g.TakeRecord());
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  games_.erase(live->id);
+}
+
+std::shared_ptr<LiveGame> Lobby::Find(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = games_.find(id);
+  return it == games_.end() ? nullptr : it->second;
+}
+
+void Lobby::Run(const std::shared_ptr<LiveGame>& live, std::function<void(Game&)> fn) {
+  live->host->Post([this, live, fn = std::move(fn)] {
+    if (!live->over) fn(*live->game);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      live->open_for_join = !live->over && live->game->waiting_for_players();
+    }
+    if (!live->over) live->host->Arm(live->game->NextWake());
+    (void)clock_;
+  });
+}
+
+void Lobby::EndAll(const std::string& reason) {
+  std::vector<std::shared_ptr<LiveGame>> all;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto& [id, live] : games_) all.push_back(live);
+  }
+  for (auto& live : all) Run(live, [this, reason](Game& g) { g.End(reason, clock_()); });
+}
+
+size_t Lobby::num_games() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return games_.size();
+}
+
+std::vector<std::pair<std::string, std::string>> Lobby::OpenGames() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [id, live] : games_)
+    if (live->open_for_join) out.emplace_back(id, live->layout);
+  return out;
+}
+
+std::string Lobby::LobbyJson() const {
+  nlohmann::json j;
+  j["free_play"] = config_.free_play;
+  j["layouts"] = nlohmann::json::array();
+  for (const auto& l : config_.layouts)
+    j["layouts"].push_back({{"name", l.name}, {"title", LayoutTitle(l.name)}});
+  j["agents"] = nlohmann::json::array();
+  for (const auto& a : config_.agents)
+    j["agents"].push_back({{"name", a.name}, {"label", a.label}, {"layouts", a.layouts}});
+  j["open_games"] = nlohmann::json::array();
+  for (const auto& [id, layout] : OpenGames()) j["open_games"].push_back({{"game_id", id}, {"layout", layout}});
+  j["tick_ms"] = config_.tick_ms;
+  j["horizon"] = config_.horizon;
+  return j.dump();
+}
+
+}  // namespace goat::server

@@ -1,0 +1,305 @@
+#include "server/core/session.h"
+
+#include <chrono>
+#include <nlohmann/json.hpp>
+
+namespace goat::server {
+
+namespace {
+double WallMs() {
+  return std::chrono::duration<double, std::milli>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+bool ConstantTimeEqual(const std::string& a, const std::string& b) {
+  unsigned char diff = a.size() == b.size() ? 0 : 1;
+  const size_t n = std::max(a.size(), b.size());
+  for (size_t i = 0; i < n; ++i) {
+    unsigned char x = i < a.size() ? static_cast<unsigned char>(a[i]) : 0;
+    unsigned char y = i < b.size() ? static_cast<unsigned char>(b[i]) : 0;
+    diff |= static_cast<unsigned char>(x ^ y);
+  }
+  return diff == 0;
+}
+}  // namespace
+
+Session::Session(Lobby& lobby, std::weak_ptr<Connection> connection, uint64_t conn_id)
+    : lobby_(lobby), connection_(std::move(connection)), conn_id_(conn_id) {
+  last_refill_ = lobby_.now();
+  error_window_start_ = last_refill_;
+}
+
+Session::~Session() = default;
+
+void Session::Send(const std::string& text) {
+  if (auto c = connection_.lock()) c->Send(std::make_shared<const std::string>(text), true);
+}
+
+void Session::Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref,
+                    bool fatal) {
+  if (closed_) return;
+  if (auto* m = lobby_.metrics()) m->protocol_errors.fetch_add(1, std::memory_order_relaxed);
+  Send(ErrorJson(ProtocolError{code, message, ref}, fatal));
+  if (fatal) {
+    closed_ = true;
+    if (auto c = connection_.lock())
+      c->Close(code == ErrorCode::kInternal ? kCloseInternal : kClosePolicy, ErrorCodeName(code));
+    OnClosed();
+  }
+}
+
+void Session::Countable(ErrorCode code, const std::string& message, std::optional<int64_t> ref) {
+  const TimePoint now = lobby_.now();
+  if (now - error_window_start_ > std::chrono::minutes(1)) {
+    error_window_start_ = now;
+    errors_in_window_ = 0;
+  }
+  ++errors_in_window_;
+  Error(code, message, ref, errors_in_window_ > 5);
+}
+
+bool Session::RateOk(bool is_action) {
+  const TimePoint now = lobby_.now();
+  const double dt = std::chrono::duration<double>(now - last_refill_).count();
+  last_refill_ = now;
+  msg_tokens_ = std::min(60.0, msg_tokens_ + 60.0 * dt);
+  act_tokens_ = std::min(40.0, act_tokens_ + 40.0 * dt);
+  bool ok = msg_tokens_ >= 1 && (!is_action || act_tokens_ >= 1);
+  if (ok) {
+    msg_tokens_ -= 1;
+    if (is_action) act_tokens_ -= 1;
+    return true;
+  }
+  if (now - last_rate_error_ >= std::chrono::seconds(1)) {
+    last_rate_error_ = now;
+    Error(ErrorCode::kRateLimited, "too many messages; excess is dropped", std::nullopt, false);
+  }
+  return false;
+}
+
+std::shared_ptr<LiveGame> Session::CurrentGame() {
+  if (game_ && game_->over) game_.reset();
+  return game_;
+}
+
+void Session::OnBinary() {
+  Error(ErrorCode::kBadMessage, "binary frames are not accepted; send JSON text frames",
+        std::nullopt, true);
+}
+
+void Session::OnText(std::string_view frame) {
+  if (closed_) return;
+  ParseResult r = ParseClientMessage(frame);
+  // Lockstep actions are paced by the server, not rate-limited (§2.1).
+  auto live = CurrentGame();
+  const bool lockstep = live && live->game->config().lockstep;
+  const bool is_action = r.message && r.message->type == MsgType::kAction;
+  if (!(lockstep && is_action) && !RateOk(is_action && !lockstep)) return;
+  if (r.error) {
+    if (!hello_) {
+      Error(ErrorCode::kNotHello, "the first message must be a valid hello: " + r.error->message,
+            r.error->ref, true);
+      return;
+    }
+    Countable(r.error->code, r.error->message, r.error->ref);
+    return;
+  }
+  try {
+    Handle(*r.message);
+  } catch (const std::exception& e) {
+    Error(ErrorCode::kInternal, "internal error", r.message->id, true);
+  }
+}
+
+void Session::Handle(const ClientMessage& m) {
+  const auto& cfg = lobby_.config();
+  if (!hello_) {
+    if (m.type != MsgType::kHello) {
+      Error(ErrorCode::kNotHello, "the first message must be hello", m.id, true);
+      return;
+    }
+    if (m.protocol != kProtocolVersion) {
+      Error(ErrorCode::kProtocolMismatch,
+            "protocol " + std::to_string(m.protocol) + " is not supported (this server speaks 1)",
+            m.id, true);
+      return;
+    }
+    if (m.client == "bot") {
+      if (!cfg.bots) {
+        Error(ErrorCode::kNotAllowed, "bots are not enabled on this server", m.id, true);
+        return;
+      }
+      if (!cfg.bot_token.empty() && !ConstantTimeEqual(m.token.value_or(""), cfg.bot_token)) {
+        Error(ErrorCode::kUnauthorized, "a valid bot token is required", m.id, true);
+        return;
+      }
+      is_bot_ = true;
+    } else if (m.client == "admin") {
+      if (cfg.admin_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.admin_token)) {
+        Error(ErrorCode::kUnauthorized, "a valid admin token is required", m.id, true);
+        return;
+      }
+      is_admin_ = true;
+    }
+    hello_ = true;
+    nlohmann::json w = {{"type", "welcome"},      {"protocol", kProtocolVersion},
+                        {"conn_id", conn_id_},    {"server_ms", WallMs()},
+                        {"mode", "freeplay"}};
+    Send(w.dump());
+    return;
+  }
+  auto conn = connection_.lock();
+  if (!conn) return;
+  const TimePoint now = lobby_.now();
+  switch (m.type) {
+    case MsgType::kHello:
+      Countable(ErrorCode::kBadMessage, "hello was already received", m.id);
+      return;
+    case MsgType::kReady:
+      return;  // study rounds only; nothing to do in free play
+    case MsgType::kCreate: {
+      if (!cfg.free_play && !is_bot_) {
+        Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
+        return;
+      }
+      if (CurrentGame()) {
+        Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first",
+              m.id, false);
+        return;
+      }
+      auto created = lobby_.Create(m, conn, is_bot_, (is_bot_ ? "bot:" : "player:") + std::to_string(conn_id_));
+      if (created.error) {
+        Error(created.error->code, created.error->message, m.id, false);
+        return;
+      }
+      game_ = created.live;
+      const std::string id = game_->id;
+      lobby_.Run(game_, [lb = &lobby_, conn, id](Game& g) {
+        if (g.waiting_for_players()) {
+          conn->Send(std::make_shared<const std::string>(
+                         "{\"type\":\"waiting\",\"reason\":\"partner\",\"game_id\":" +
+                         JsonString(id) + "}"),
+                     true);
+        } else {
+          g.Start(lb->now());
+        }
+      });
+      return;
+    }
+    case MsgType::kJoin: {
+      if (!cfg.free_play && !is_bot_) {
+        Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
+        return;
+      }
+      if (CurrentGame()) {
+        Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first",
+              m.id, false);
+        return;
+      }
+      auto live = lobby_.Find(m.game_id);
+      if (!live) {
+        Error(ErrorCode::kNoSuchGame, "no game '" + m.game_id + "'", m.id, false);
+        return;
+      }
+      if (live->game->config().lockstep && !is_bot_) {
+        Error(ErrorCode::kNotAllowed, "lockstep games are for bots only", m.id, false);
+        return;
+      }
+      game_ = live;
+      const bool bot = is_bot_;
+      const auto seat = m.seat;
+      const bool detail = m.detail;
+      const auto ref = m.id;
+      const std::string pid = (bot ? "bot:" : "player:") + std::to_string(conn_id_);
+      lobby_.Run(live, [lb = &lobby_, conn, seat, detail, bot, ref, pid](Game& g) {
+        if (g.Join(conn, seat, detail, bot ? SeatKind::kBot : SeatKind::kHuman, pid) < 0) {
+          conn->Send(std::make_shared<const std::string>(
+                         ErrorJson({ErrorCode::kGameFull, "no open seat in this game", ref}, false)),
+                     true);
+          return;
+        }
+        if (!g.waiting_for_players()) g.Start(lb->now());
+      });
+      return;
+    }
+    case MsgType::kAction: {
+      auto live = CurrentGame();
+      if (!live) {
+        Error(ErrorCode::kNotInGame, "not in a game", m.id, false);
+        return;
+      }
+      const int action = m.action;
+      const bool repeat = m.repeat;
+      const auto t = m.t;
+      const auto ref = m.id;
+      Connection* self = conn.get();
+      lobby_.Run(live, [lb = &lobby_, conn, self, action, repeat, t, ref](Game& g) {
+        ActionOutcome o = g.OnAction(self, action, repeat, t, lb->now());
+        if (o == ActionOutcome::kDuplicate) {
+          conn->Send(std::make_shared<const std::string>(ErrorJson(
+                         {ErrorCode::kBadMessage,
+                          "field 't': a second action for timestep " + std::to_string(g.timestep()),
+                          ref},
+                         false)),
+                     true);
+        } else if (o == ActionOutcome::kNotYourSeat) {
+          conn->Send(std::make_shared<const std::string>(
+                         ErrorJson({ErrorCode::kNotInGame, "you hold no seat in this game", ref}, false)),
+                     true);
+        }
+      });
+      return;
+    }
+    case MsgType::kLeave: {
+      auto live = CurrentGame();
+      if (!live) {
+        Error(ErrorCode::kNotInGame, "not in a game", m.id, false);
+        return;
+      }
+      Connection* self = conn.get();
+      lobby_.Run(live, [lb = &lobby_, self](Game& g) { g.RemoveViewer(self, true, lb->now()); });
+      game_.reset();
+      return;
+    }
+    case MsgType::kPing: {
+      nlohmann::json p = {{"type", "pong"}, {"client_ms", *m.client_ms}, {"server_ms", WallMs()}};
+      Send(p.dump());
+      return;
+    }
+    case MsgType::kSpectate: {
+      if (!is_admin_) {
+        Error(ErrorCode::kUnauthorized, "spectating needs the admin token", m.id, false);
+        return;
+      }
+      auto live = lobby_.Find(m.game_id);
+      if (!live) {
+        Error(ErrorCode::kNoSuchGame, "no game '" + m.game_id + "'", m.id, false);
+        return;
+      }
+      if (CurrentGame()) {
+        Error(ErrorCode::kNotAllowed, "this connection is already in a game", m.id, false);
+        return;
+      }
+      game_ = live;
+      lobby_.Run(live, [lb = &lobby_, conn](Game& g) { g.AddSpectator(conn); });
+      return;
+    }
+    case MsgType::kClientEvent:
+      return;  // recorded with study trials; free play keeps nothing
+  }
+  (void)now;
+}
+
+void Session::OnClosed() {
+  closed_ = true;
+  auto live = CurrentGame();
+  game_.reset();
+  if (!live) return;
+  // The Viewer pointer identifies this connection inside the game; it may be gone already.
+  auto conn = connection_.lock();
+  const Viewer* self = conn.get();
+  if (!self) return;
+  lobby_.Run(live, [lb = &lobby_, self, conn](Game& g) { g.RemoveViewer(self, false, lb->now()); });
+}
+
+}  // namespace goat::server

@@ -1,0 +1,58 @@
+// One client connection's protocol logic (spec §2): hello, create/join/leave, actions, pings,
+// rate limits and the error policy. The network layer feeds it frames and closes; everything it
+// says goes through the Connection, so it is unit-testable without sockets. Calls for one
+// session are serialised by the caller (the connection's strand).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+
+#include "server/core/lobby.h"
+
+namespace goat::server {
+
+class Connection : public Viewer {
+ public:
+  // Sends a close frame with `code` after the queued messages; further Sends are dropped.
+  virtual void Close(uint16_t code, const std::string& reason) = 0;
+};
+
+class Session {
+ public:
+  Session(Lobby& lobby, std::weak_ptr<Connection> connection, uint64_t conn_id);
+  ~Session();
+  void OnText(std::string_view frame);
+  void OnBinary();
+  // The connection is gone (closed by either side or dead): leave any game.
+  void OnClosed();
+  bool closed() const { return closed_; }
+  uint64_t conn_id() const { return conn_id_; }
+
+ private:
+  void Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref, bool fatal);
+  void Countable(ErrorCode code, const std::string& message, std::optional<int64_t> ref);
+  void Send(const std::string& text);
+  void Handle(const ClientMessage& m);
+  std::shared_ptr<LiveGame> CurrentGame();
+  bool RateOk(bool is_action);
+
+  Lobby& lobby_;
+  std::weak_ptr<Connection> connection_;
+  uint64_t conn_id_;
+  bool hello_ = false;
+  bool closed_ = false;
+  bool is_bot_ = false;
+  bool is_admin_ = false;
+  std::shared_ptr<LiveGame> game_;
+  // Rate limits: token buckets refilled continuously (60 messages/s, 40 actions/s).
+  double msg_tokens_ = 60, act_tokens_ = 40;
+  TimePoint last_refill_{};
+  TimePoint last_rate_error_{};
+  // Countable errors (bad_json, bad_message, unknown_type): 5 per minute are forgiven.
+  TimePoint error_window_start_{};
+  int errors_in_window_ = 0;
+};
+
+}  // namespace goat::server
