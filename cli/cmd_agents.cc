@@ -6,6 +6,7 @@
 #include "agents/agent.h"
 #include "agents/eval.h"
 #include "cli/commands.h"
+#include "server/net/bot.h"
 #include "game/check.h"
 #include "game/literal.h"
 
@@ -100,9 +101,50 @@ Runner RegisterEval(CLI::App& app) {
 Runner RegisterAgents(CLI::App& app) {
   CLI::App* sub = app.add_subcommand("agents", "The agent registry");
   sub->require_subcommand(1);
-  CLI::App* list = sub->add_subcommand("list", "List the agents that can be built by name");
-  (void)list;
-  return [] {
+  sub->add_subcommand("list", "List the agents that can be built by name");
+  auto play = std::make_shared<server::BotOptions>();
+  auto play_json = std::make_shared<bool>(false);
+  CLI::App* p = sub->add_subcommand(
+      "play",
+      "Play an agent of this process as a bot on a running server (WebSocket protocol): create "
+      "a game against a server-side partner, or join an open game");
+  p->add_option("--server", play->url, "server WebSocket URL (default ws://127.0.0.1:8080/ws)");
+  p->add_option("--agent", play->agent, "the bot's agent (registry name, default greedy)");
+  p->add_option("--layout", play->layout, "layout of the created game (default cramped_room)");
+  p->add_option("--partner", play->partner,
+                "server-side agent in the other seat (default greedy), or 'open' to wait for a "
+                "person or bot to join");
+  p->add_option("--join", play->join, "join this game id instead of creating a game");
+  p->add_option("--seat", play->seat, "the bot's seat when creating (0 or 1)")->check(CLI::Range(0, 1));
+  p->add_flag("--lockstep", play->lockstep, "lockstep: the server steps as soon as the bot acts");
+  p->add_option("--horizon", play->horizon, "steps per game (default: the server's)")->check(CLI::Range(1, 100000));
+  p->add_option("--tick-ms", play->tick_ms, "tick length (real time; 50-2000)")->check(CLI::Range(50, 2000));
+  p->add_option("--seed", play->seed, "game seed (server-side agents)");
+  p->add_option("--agent-seed", play->agent_seed, "the bot agent's own random seed");
+  p->add_option("--games", play->games, "games to play in a row (default 1)")->check(CLI::Range(1, 1000000));
+  p->add_option("--token", play->token, "bot token, if the server requires one");
+  p->add_flag("--json", *play_json, "one JSON object per game on stdout");
+  return [sub, p, play, play_json] {
+    if (p->parsed()) {
+      if (!*play_json)
+        play->on_game_id = [](const std::string& id) {
+          std::fprintf(stderr, "game %s\n", id.c_str());
+        };
+      for (const auto& g : server::PlayAsBot(*play)) {
+        if (*play_json) {
+          std::printf(
+              "{\"game_id\":\"%s\",\"layout\":\"%s\",\"seat\":%d,\"reason\":\"%s\","
+              "\"steps\":%d,\"score\":%g,\"actions_sent\":%d}\n",
+              g.game_id.c_str(), g.layout.c_str(), g.seat, g.reason.c_str(), g.steps, g.score,
+              g.actions_sent);
+        } else {
+          std::printf("game %s on %s, seat %d: %s after %d steps, score %g\n", g.game_id.c_str(),
+                      g.layout.c_str(), g.seat, g.reason.c_str(), g.steps, g.score);
+        }
+      }
+      return 0;
+    }
+    (void)sub;
     std::printf("%-10s %-11s %s\n", "NAME", "GAME", "WHAT");
     for (const auto& a : agents::ListAgents())
       std::printf("%-10s %-11s %s\n", a.name.c_str(), a.game.c_str(), a.description.c_str());

@@ -15,5 +15,6 @@ Runner RegisterBench(CLI::App& app);
 Runner RegisterEval(CLI::App& app);
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
+Runner RegisterServe(CLI::App& app);
 
 }  // namespace goat::cli

@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterBench);
   add(goat::cli::RegisterEval);
   add(goat::cli::RegisterAgents);
+  add(goat::cli::RegisterServe);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

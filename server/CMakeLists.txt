@@ -10,3 +10,17 @@ goat_add_library(goat_server_core
     core/lobby.cc
     core/session.cc
   DEPS goat_agents goat_game nlohmann_json::nlohmann_json Threads::Threads)
+
+# Boost.Beast translation units are slow to compile: they live only in this library.
+find_package(Boost 1.74 REQUIRED)
+goat_add_library(goat_server_net
+  SOURCES
+    net/server.cc
+    net/client.cc
+    net/bot.cc
+  DEPS goat_server_core Boost::boost Threads::Threads)
+target_compile_definitions(goat_server_net PRIVATE
+  GOAT_DEFAULT_STATIC_DIR="${PROJECT_SOURCE_DIR}/web_static"
+  BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
+# GCC 12 reports false null dereferences inside Asio's inlined scheduler code.
+target_compile_options(goat_server_net PRIVATE -Wno-null-dereference)

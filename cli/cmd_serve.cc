@@ -1,0 +1,58 @@
+// goat serve: the real-time game server (free play and bot games), until SIGINT/SIGTERM.
+#include <cstdio>
+#include <memory>
+
+#include "cli/commands.h"
+#include "server/core/config.h"
+#include "server/net/server.h"
+
+namespace goat::cli {
+
+namespace {
+struct ServeArgs {
+  std::string host;
+  int port = -1;
+  std::string config;
+  std::string static_dir;
+  std::string replays_dir;
+  int threads = -1;
+};
+}  // namespace
+
+Runner RegisterServe(CLI::App& app) {
+  auto args = std::make_shared<ServeArgs>();
+  CLI::App* sub = app.add_subcommand(
+      "serve",
+      "Run the game server: lobby and play page on http://HOST:PORT/, WebSocket protocol on /ws, "
+      "GET /healthz; free play and bot games on by default; stops cleanly on SIGINT/SIGTERM");
+  sub->add_option("--host", args->host, "address to bind (default 127.0.0.1)");
+  sub->add_option("--port", args->port, "TCP port (default 8080; 0 picks a free one)")->check(CLI::Range(0, 65535));
+  sub->add_option("--config", args->config,
+                  "server config JSON (layouts, agents, limits, tick_ms, ...; see docs/DESIGN.md)");
+  sub->add_option("--static", args->static_dir, "browser client folder (default: web_static/)");
+  sub->add_option("--replays", args->replays_dir, "where finished games are saved (default data/replays)");
+  sub->add_option("--threads", args->threads, "I/O threads (default: one per core)")->check(CLI::Range(1, 256));
+  return [args] {
+    server::ServerConfig c = args->config.empty() ? server::DefaultServerConfig()
+                                                  : server::LoadServerConfig(args->config);
+    if (!args->host.empty()) c.host = args->host;
+    if (args->port >= 0) c.port = args->port;
+    if (!args->static_dir.empty()) c.static_dir = args->static_dir;
+    if (!args->replays_dir.empty()) c.replays_dir = args->replays_dir;
+    if (args->threads > 0) c.threads = args->threads;
+    server::Server s(c);
+    int port = s.Start();
+    std::fprintf(stderr,
+                 "goat serve: listening on http://%s:%d/ (WebSocket ws://%s:%d/ws); static files "
+                 "from %s; replays to %s; %zu layouts, %zu agents offered; Ctrl-C stops\n",
+                 c.host.c_str(), port, c.host.c_str(), port,
+                 server::FindStaticDir(c.static_dir).c_str(), c.replays_dir.c_str(),
+                 c.layouts.size(), c.agents.size());
+    s.Wait(/*handle_signals=*/true);
+    std::fprintf(stderr, "goat serve: stopped (%llu games played)\n",
+                 static_cast<unsigned long long>(s.metrics().games_finished.load()));
+    return 0;
+  };
+}
+
+}  // namespace goat::cli
