@@ -1,6 +1,6 @@
 # Two entry points for a fresh Debian 12 machine (see README.md):
 #   make test   installs missing Debian packages, builds (Release) and runs every test
-#   make run    (arrives with the server) — until then: make build, then ./build/goat --help
+#   make run    installs missing Debian packages, builds and serves http://127.0.0.1:8080
 BUILD_DIR ?= build
 BUILD_TYPE ?= Release
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
@@ -8,9 +8,11 @@ SANITIZE_DIR ?= build-sanitize
 
 # Debian packages the build and tests need (checked with dpkg, installed only when missing).
 DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev libeigen3-dev \
-                libgtest-dev libgmock-dev
+                libgtest-dev libgmock-dev libboost-dev libopencv-dev chromium
 
-.PHONY: all deps configure build test test-sanitize bench check-parity format clean
+.PHONY: all deps e2e-deps configure build run test test-sanitize bench check-parity format clean
+HOST ?= 127.0.0.1
+PORT ?= 8080
 
 all: build
 
@@ -24,11 +26,22 @@ deps:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
 	fi
 
-configure: deps
+# The browser test's npm package (playwright-core, pinned by tests/e2e/package-lock.json).
+# Node.js and npm come from Debian only when the machine has none (a NodeSource nodejs ships its
+# own npm, which Debian's npm package would conflict with).
+e2e-deps: deps
+	@command -v npm >/dev/null || { SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm; }
+	@[ -d tests/e2e/node_modules/playwright-core ] || (cd tests/e2e && npm ci --no-audit --no-fund)
+
+configure: deps e2e-deps
 	cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=$(BUILD_TYPE)
 
 build: configure
 	cmake --build $(BUILD_DIR) -j $(JOBS)
+
+run: build
+	./$(BUILD_DIR)/goat serve --host $(HOST) --port $(PORT)
 
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)

@@ -35,3 +35,9 @@ goat_add_test(parity_tests
 add_test(NAME cli_simulate_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/simulate_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_simulate_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
+
+# Browser end-to-end: goat serve + Debian chromium driven by playwright-core (tests/e2e).
+add_test(NAME e2e_browser_play
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/run_e2e.sh $<TARGET_FILE:goat_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/e2e)
+set_tests_properties(e2e_browser_play PROPERTIES TIMEOUT 240 LABELS "e2e" RUN_SERIAL TRUE)
