@@ -41,3 +41,8 @@ add_test(NAME e2e_browser_play
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/run_e2e.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/e2e)
 set_tests_properties(e2e_browser_play PROPERTIES TIMEOUT 240 LABELS "e2e" RUN_SERIAL TRUE)
+
+goat_add_test(server_core_tests
+  SOURCES server/core_test.cc
+  DEPS goat_server_core nlohmann_json::nlohmann_json
+  LABELS unit)
