@@ -36,14 +36,14 @@ void Session::Send(const std::string& text) {
 }
 
 void Session::Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref,
-                    bool fatal) {
+                    bool fatal, uint16_t close_code) {
   if (closed_) return;
   if (auto* m = lobby_.metrics()) m->protocol_errors.fetch_add(1, std::memory_order_relaxed);
   Send(ErrorJson(ProtocolError{code, message, ref}, fatal));
   if (fatal) {
     closed_ = true;
-    if (auto c = connection_.lock())
-      c->Close(code == ErrorCode::kInternal ? kCloseInternal : kClosePolicy, ErrorCodeName(code));
+    const uint16_t how = code == ErrorCode::kInternal ? uint16_t{kCloseInternal} : uint16_t{kClosePolicy};
+    if (auto c = connection_.lock()) c->Close(close_code ? close_code : how, ErrorCodeName(code));
     OnClosed();
   }
 }
@@ -89,6 +89,10 @@ void Session::OnBinary() {
 
 void Session::OnText(std::string_view frame) {
   if (closed_) return;
+  if (frame.size() > kMaxClientFrameBytes) {
+    Error(ErrorCode::kBadMessage, "frame larger than 4096 bytes", std::nullopt, true, kCloseTooBig);
+    return;
+  }
   ParseResult r = ParseClientMessage(frame);
   // Lockstep actions are paced by the server, not rate-limited (§2.1).
   auto live = CurrentGame();

@@ -31,7 +31,8 @@ class Session {
   uint64_t conn_id() const { return conn_id_; }
 
  private:
-  void Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref, bool fatal);
+  void Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref, bool fatal,
+             uint16_t close_code = 0);
   void Countable(ErrorCode code, const std::string& message, std::optional<int64_t> ref);
   void Send(const std::string& text);
   void Handle(const ClientMessage& m);

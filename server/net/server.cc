@@ -174,7 +174,9 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     t.idle_timeout = std::chrono::seconds(15);  // Beast pings after 7.5 s of silence
     t.keep_alive_pings = true;
     ws_.set_option(t);
-    ws_.read_message_max(kMaxClientFrameBytes);
+    // Frames up to 1 MiB are read whole so the session can answer an oversized one with an
+    // error and a clean 1009 close; larger ones make Beast drop the connection.
+    ws_.read_message_max(1 << 20);
     ws_.auto_fragment(false);
     ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
       res.set(http::field::server, "goat-overcooked");
