@@ -16,5 +16,6 @@ Runner RegisterEval(CLI::App& app);
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
+Runner RegisterRender(CLI::App& app);
 
 }  // namespace goat::cli

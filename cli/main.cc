@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterEval);
   add(goat::cli::RegisterAgents);
   add(goat::cli::RegisterServe);
+  add(goat::cli::RegisterRender);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

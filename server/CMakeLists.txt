@@ -10,6 +10,8 @@ goat_add_library(goat_server_core
     core/lobby.cc
     core/session.cc
   DEPS goat_agents goat_game nlohmann_json::nlohmann_json Threads::Threads)
+target_compile_definitions(goat_server_core PRIVATE
+  GOAT_DEFAULT_STATIC_DIR="${PROJECT_SOURCE_DIR}/web_static")
 
 # Boost.Beast translation units are slow to compile: they live only in this library.
 find_package(Boost 1.74 REQUIRED)
@@ -20,7 +22,15 @@ goat_add_library(goat_server_net
     net/bot.cc
   DEPS goat_server_core Boost::boost Threads::Threads)
 target_compile_definitions(goat_server_net PRIVATE
-  GOAT_DEFAULT_STATIC_DIR="${PROJECT_SOURCE_DIR}/web_static"
   BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
 # GCC 12 reports false null dereferences inside Asio's inlined scheduler code.
 target_compile_options(goat_server_net PRIVATE -Wno-null-dereference)
+
+# server/render: replays to PNG/MP4 with OpenCV, the browser's sprites and frame rules.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+goat_add_library(goat_server_render
+  SOURCES
+    render/renderer.cc
+    render/replay.cc
+  DEPS goat_server_core ${OpenCV_LIBS})
+target_include_directories(goat_server_render SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

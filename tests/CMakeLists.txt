@@ -51,3 +51,7 @@ goat_add_test(server_net_tests
   DEPS goat_server_net nlohmann_json::nlohmann_json
   LABELS "unit;net")
 target_compile_options(server_net_tests PRIVATE -Wno-null-dereference)
+goat_add_test(server_render_tests
+  SOURCES server/render_test.cc
+  DEPS goat_server_render
+  LABELS unit)

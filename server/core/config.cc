@@ -37,6 +37,17 @@ bool IsBundled(const std::string& name) { return overcooked::BundledLayoutText(n
 
 }  // namespace
 
+std::string FindStaticDir(const std::string& configured) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!configured.empty()) return configured;
+  if (const char* env = std::getenv("GOAT_WEB_STATIC"); env && *env) return env;
+#ifdef GOAT_DEFAULT_STATIC_DIR
+  if (fs::is_directory(GOAT_DEFAULT_STATIC_DIR, ec)) return GOAT_DEFAULT_STATIC_DIR;
+#endif
+  return "web_static";
+}
+
 ServerConfig DefaultServerConfig() {
   ServerConfig c;
   c.layouts = {{"counter_circuit_o_1order", true},

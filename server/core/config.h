@@ -42,6 +42,10 @@ struct ServerConfig {
   std::vector<AgentOffer> agents;
 };
 
+// Where the browser client (and its sprites) live: `configured` if set, else $GOAT_WEB_STATIC,
+// else the source tree's web_static/ (compiled in), else ./web_static.
+std::string FindStaticDir(const std::string& configured = "");
+
 // The defaults: the two paper layouts (old dynamics) and cramped_room; the scripted partners and
 // every checkpoint bundled under the checkpoint root.
 ServerConfig DefaultServerConfig();

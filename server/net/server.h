@@ -41,8 +41,5 @@ class Server {
   std::unique_ptr<Impl> impl_;
 };
 
-// Where the browser client lives: config.static_dir, else $GOAT_WEB_STATIC, else the source
-// tree's web_static/ (compiled in), else ./web_static.
-std::string FindStaticDir(const std::string& configured);
 
 }  // namespace goat::server
