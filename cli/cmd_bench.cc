@@ -176,7 +176,13 @@ Runner RegisterBench(CLI::App& app) {
   env->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");
   std::function<int()> nn_runner;
   RegisterBenchNn(*sub, nn_runner);
-  return [args, env, nn_runner] { return env->parsed() ? RunBenchEnv(*args) : nn_runner(); };
+  std::function<int()> server_runner;
+  RegisterBenchServer(*sub, server_runner);
+  CLI::App* server = sub->get_subcommand("server");
+  return [args, env, server, nn_runner, server_runner] {
+    if (env->parsed()) return RunBenchEnv(*args);
+    return server->parsed() ? server_runner() : nn_runner();
+  };
 }
 
 }  // namespace goat::cli
