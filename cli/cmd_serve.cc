@@ -28,7 +28,7 @@ Runner RegisterServe(CLI::App& app) {
   sub->add_option("--host", args->host, "address to bind (default 127.0.0.1)");
   sub->add_option("--port", args->port, "TCP port (default 8080; 0 picks a free one)")->check(CLI::Range(0, 65535));
   sub->add_option("--config", args->config,
-                  "server config JSON (layouts, agents, limits, tick_ms, ...; see docs/DESIGN.md)");
+                  "server config JSON (layouts, agents, limits, tick_ms, ...; keys listed in README.md)");
   sub->add_option("--static", args->static_dir, "browser client folder (default: web_static/)");
   sub->add_option("--replays", args->replays_dir, "where finished games are saved (default data/replays)");
   sub->add_option("--threads", args->threads, "I/O threads (default: one per core)")->check(CLI::Range(1, 256));
