@@ -123,6 +123,7 @@ Runner RegisterAgents(CLI::App& app) {
   p->add_option("--agent-seed", play->agent_seed, "the bot agent's own random seed");
   p->add_option("--games", play->games, "games to play in a row (default 1)")->check(CLI::Range(1, 1000000));
   p->add_option("--token", play->token, "bot token, if the server requires one");
+  p->add_flag("--record", play->record, "ask the server to save the game as a replay");
   p->add_flag("--json", *play_json, "one JSON object per game on stdout");
   return [sub, p, play, play_json] {
     if (p->parsed()) {

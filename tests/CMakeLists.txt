@@ -55,3 +55,6 @@ goat_add_test(server_render_tests
   SOURCES server/render_test.cc
   DEPS goat_server_render
   LABELS unit)
+add_test(NAME cli_serve_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")

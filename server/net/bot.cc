@@ -72,6 +72,7 @@ std::vector<BotGame> PlayAsBot(const BotOptions& o) {
       if (o.tick_ms) c += ",\"tick_ms\":" + std::to_string(*o.tick_ms);
       if (o.seed) c += ",\"seed\":" + std::to_string(*o.seed + gi);
       if (o.old_dynamics) c += std::string(",\"old_dynamics\":") + (*o.old_dynamics ? "true" : "false");
+      if (o.record) c += ",\"record\":true";
       ws.SendText(c + "}");
     }
     BotGame g;

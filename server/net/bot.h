@@ -25,6 +25,7 @@ struct BotOptions {
   uint64_t agent_seed = 0;             // the bot agent's own random seed
   std::optional<bool> old_dynamics;
   std::string token;
+  bool record = false;                 // ask the server to save the game as a replay
   int games = 1;
   bool keep_trace = false;             // keep every state and joint action (tests)
   int read_timeout_ms = 30000;
