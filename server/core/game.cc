@@ -35,6 +35,27 @@ class EmbeddedAgent final : public SeatAgent {
 
 double Ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
+// ,"<codes_key>":[a0,a1],"sparse_r_by_agent":[..],"shaped_r_by_agent":[..],"events":{..}
+void AppendStepDetail(std::string& out, const char* codes_key, const uint8_t* joint,
+                      const ov::StepResult& r, int n) {
+  out += ",\"";
+  out += codes_key;
+  out += "\":[";
+  for (int i = 0; i < n; ++i) out += (i ? "," : "") + std::to_string(joint[i]);
+  out += "],\"sparse_r_by_agent\":[";
+  for (int i = 0; i < n; ++i) {
+    if (i) out += ',';
+    AppendNumber(out, r.sparse[i]);
+  }
+  out += "],\"shaped_r_by_agent\":[";
+  for (int i = 0; i < n; ++i) {
+    if (i) out += ',';
+    AppendNumber(out, r.shaped[i]);
+  }
+  out += "],\"events\":";
+  ov::AppendEventsJson(out, r, n);
+}
+
 const char* kPythonAction[] = {"[0,-1]", "[0,1]", "[1,0]", "[-1,0]", "[0,0]", "\"interact\""};
 
 }  // namespace
@@ -58,6 +79,10 @@ void AppendNumber(std::string& out, double x) {
 std::string LayoutTitle(const std::string& name) {
   if (name == "counter_circuit_o_1order" || name == "counter_circuit") return "Counter Circuit";
   if (name == "diverse_counter_circuit_6x5") return "Multi-Strategy Counter";
+  return TitleCase(name);
+}
+
+std::string TitleCase(const std::string& name) {
   std::string t;
   bool up = true;
   for (char c : name) {
@@ -398,20 +423,8 @@ void Game::DoStep(TimePoint now, double late_ms) {
     for (int i = 0; i < n; ++i)
       line += ",\"player_" + std::to_string(i) + "_is_human\":" +
               (seats_[i].kind == SeatKind::kHuman ? "true" : "false");
-    line += ",\"t\":" + std::to_string(t) + ",\"joint_action_codes\":[";
-    for (int i = 0; i < n; ++i) line += (i ? "," : "") + std::to_string(joint[i]);
-    line += "],\"sparse_r_by_agent\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) line += ',';
-      AppendNumber(line, r.sparse[i]);
-    }
-    line += "],\"shaped_r_by_agent\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) line += ',';
-      AppendNumber(line, r.shaped[i]);
-    }
-    line += "],\"events\":";
-    ov::AppendEventsJson(line, r, n);
+    line += ",\"t\":" + std::to_string(t);
+    AppendStepDetail(line, "joint_action_codes", joint, r, n);
     line += ",\"agent_deadline_missed\":";
     line += any_miss ? "true" : "false";
     line += ",\"tick_late_ms\":";
@@ -437,20 +450,8 @@ void Game::DoStep(TimePoint now, double late_ms) {
   bool any_detail = std::any_of(viewers_.begin(), viewers_.end(),
                                 [](const ViewerEntry& v) { return v.detail; });
   if (any_detail) {
-    detailed = plain + ",\"joint_action\":[";
-    for (int i = 0; i < n; ++i) detailed += (i ? "," : "") + std::to_string(joint[i]);
-    detailed += "],\"sparse_r_by_agent\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) detailed += ',';
-      AppendNumber(detailed, r.sparse[i]);
-    }
-    detailed += "],\"shaped_r_by_agent\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) detailed += ',';
-      AppendNumber(detailed, r.shaped[i]);
-    }
-    detailed += "],\"events\":";
-    ov::AppendEventsJson(detailed, r, n);
+    detailed = plain;
+    AppendStepDetail(detailed, "joint_action", joint, r, n);
     detailed += '}';
   }
   plain += '}';

@@ -177,6 +177,8 @@ class Game {
 // "Counter Circuit" for counter_circuit_o_1order, "Multi-Strategy Counter" for
 // diverse_counter_circuit_6x5, else the name title-cased.
 std::string LayoutTitle(const std::string& name);
+// "all_orders" → "All Orders" (Python's str.title() after replacing '_' by ' ').
+std::string TitleCase(const std::string& name);
 // The layout object of game_start: {name, title, width, height, terrain, old_dynamics}.
 std::string LayoutJson(const overcooked::Layout& layout);
 // Appends a number as JSON (integers without a fraction; non-finite as null).

@@ -115,6 +115,19 @@ void Session::OnText(std::string_view frame) {
   }
 }
 
+bool Session::MayStartGame(const ClientMessage& m) {
+  if (!lobby_.config().free_play && !is_bot_) {
+    Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
+    return false;
+  }
+  if (CurrentGame()) {
+    Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first", m.id,
+          false);
+    return false;
+  }
+  return true;
+}
+
 void Session::Handle(const ClientMessage& m) {
   const auto& cfg = lobby_.config();
   if (!hello_) {
@@ -162,15 +175,7 @@ void Session::Handle(const ClientMessage& m) {
     case MsgType::kReady:
       return;  // study rounds only; nothing to do in free play
     case MsgType::kCreate: {
-      if (!cfg.free_play && !is_bot_) {
-        Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
-        return;
-      }
-      if (CurrentGame()) {
-        Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first",
-              m.id, false);
-        return;
-      }
+      if (!MayStartGame(m)) return;
       auto created = lobby_.Create(m, conn, is_bot_, (is_bot_ ? "bot:" : "player:") + std::to_string(conn_id_));
       if (created.error) {
         Error(created.error->code, created.error->message, m.id, false);
@@ -191,15 +196,7 @@ void Session::Handle(const ClientMessage& m) {
       return;
     }
     case MsgType::kJoin: {
-      if (!cfg.free_play && !is_bot_) {
-        Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
-        return;
-      }
-      if (CurrentGame()) {
-        Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first",
-              m.id, false);
-        return;
-      }
+      if (!MayStartGame(m)) return;
       auto live = lobby_.Find(m.game_id);
       if (!live) {
         Error(ErrorCode::kNoSuchGame, "no game '" + m.game_id + "'", m.id, false);

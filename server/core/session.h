@@ -37,6 +37,8 @@ class Session {
   void Send(const std::string& text);
   void Handle(const ClientMessage& m);
   std::shared_ptr<LiveGame> CurrentGame();
+  // free play (or a bot) and not already in a game; else answers with not_allowed.
+  bool MayStartGame(const ClientMessage& m);
   bool RateOk(bool is_action);
 
   Lobby& lobby_;

@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "game/check.h"
+#include "server/core/game.h"
 
 namespace goat::server {
 namespace ov = goat::overcooked;
@@ -38,20 +39,7 @@ std::vector<std::string> OrderIngredients(int r) {
   return out;
 }
 
-std::string TitleKey(const std::string& key) {
-  std::string t;
-  bool up = true;
-  for (char c : key) {
-    if (c == '_') {
-      t += ' ';
-      up = true;
-    } else {
-      t += up ? static_cast<char>(std::toupper(static_cast<unsigned char>(c))) : c;
-      up = false;
-    }
-  }
-  return t + ": ";
-}
+std::string TitleKey(const std::string& key) { return TitleCase(key) + ": "; }
 
 // Hershey simplex at a scale whose digit height is about `px` pixels (22 px at scale 1).
 double FontScaleFor(int px) { return px / 22.0; }
