@@ -167,8 +167,50 @@ NetworkAgent::NetworkAgent(std::shared_ptr<ActorNetwork> actor, std::string name
                            bool greedy_actions)
     : actor_(std::move(actor)), name_(std::move(name)), greedy_(greedy_actions) {}
 
+NetworkAgent::NetworkAgent(std::shared_ptr<SharedActor> actor, std::string name,
+                           bool greedy_actions)
+    : shared_(std::move(actor)), name_(std::move(name)), greedy_(greedy_actions) {}
+
+SharedActor::SharedActor(std::unique_ptr<ActorNetwork> master) : master_(std::move(master)) {}
+
+ActorNetwork& SharedActor::ForThisThread() {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto& r = replicas_[std::this_thread::get_id()];
+  if (!r) {
+    r = std::make_unique<ActorNetwork>(master_->config());
+    r->module().LoadState(master_->module().State());
+  }
+  return *r;
+}
+
+size_t SharedActor::replicas() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return replicas_.size();
+}
+
+std::shared_ptr<SharedActor> LoadSharedCheckpoint(const std::string& dir) {
+  namespace fs = std::filesystem;
+  struct Entry {
+    std::weak_ptr<SharedActor> actor;
+    fs::file_time_type model_time, config_time;
+  };
+  static std::mutex mu;
+  static std::map<std::string, Entry> cache;
+  std::error_code ec;
+  const fs::path key = fs::weakly_canonical(dir, ec);
+  const auto mt = fs::last_write_time(fs::path(dir) / "model.safetensors", ec);
+  const auto ct = fs::last_write_time(fs::path(dir) / "config.json", ec);
+  std::lock_guard<std::mutex> lock(mu);
+  auto it = cache.find(key.string());
+  if (it != cache.end() && it->second.model_time == mt && it->second.config_time == ct)
+    if (auto a = it->second.actor.lock()) return a;
+  auto a = std::make_shared<SharedActor>(LoadCheckpoint(dir));
+  cache[key.string()] = Entry{a, mt, ct};
+  return a;
+}
+
 void NetworkAgent::Reset(const Layout& layout, int seat) {
-  const CheckpointConfig& c = actor_->config();
+  const CheckpointConfig& c = Config();
   if (layout.name() != c.layout ||
       (c.type != "mlp" && (layout.width() != c.width || layout.height() != c.height)))
     throw InputError("agent '" + name_ + "' was trained on layout '" + c.layout + "' (" +
@@ -183,8 +225,9 @@ void NetworkAgent::Reset(const Layout& layout, int seat) {
 
 int NetworkAgent::Act(const State& s, Rng& rng) {
   GOAT_CHECK(layout_, "NetworkAgent::Act before Reset");
-  const CheckpointConfig& c = actor_->config();
-  if (RecurrentNet* net = actor_->recurrent()) {
+  const CheckpointConfig& c = Config();
+  ActorNetwork& actor = Net();
+  if (RecurrentNet* net = actor.recurrent()) {
     obs_.Resize({1, layout_->width(), layout_->height(), kLosslessChannels});
     EncodeLossless(*layout_, s, seat_, c.horizon, obs_.data());
     net->Step(obs_, h_, nullptr, out_);
@@ -195,7 +238,7 @@ int NetworkAgent::Act(const State& s, Rng& rng) {
     obs_.Resize({1, FeaturizeSize(2)});
     std::copy(all.begin() + seat_ * FeaturizeSize(2), all.begin() + (seat_ + 1) * FeaturizeSize(2),
               obs_.data());
-    out_ = actor_->mlp()->Forward(obs_);
+    out_ = actor.mlp()->Forward(obs_);
   }
   nn::MaskedLogSoftmax(out_, nullptr, logp_);
   return greedy_ ? nn::ArgMax(logp_.data(), kNumActions)

@@ -8,8 +8,11 @@
 // Loading validates the config strictly and the tensors by name, shape and dtype.
 #pragma once
 
+#include <map>
 #include <memory>
+#include <mutex>
 #include <string>
+#include <thread>
 
 #include "agents/agent.h"
 #include "agents/policy.h"
@@ -54,9 +57,32 @@ std::string CheckpointConfigJson(const CheckpointConfig& c);
 
 // An agent that plays a checkpoint's actor: it encodes the state for its seat, carries its GRU
 // state through the episode and samples (or, with greedy_actions, takes the most likely action).
+// Read-only weights shared by many agents (e.g. every game of a server): layers keep per-call
+// caches, so each thread that acts gets its own replica, cloned from the master on first use.
+// N agents on T threads hold T copies of the weights, not N.
+class SharedActor {
+ public:
+  explicit SharedActor(std::unique_ptr<ActorNetwork> master);
+  const CheckpointConfig& config() const { return master_->config(); }
+  ActorNetwork& ForThisThread();
+  size_t replicas() const;
+
+ private:
+  std::unique_ptr<ActorNetwork> master_;
+  mutable std::mutex mu_;
+  std::map<std::thread::id, std::unique_ptr<ActorNetwork>> replicas_;
+};
+
+// Loads a checkpoint directory once per process and shares it while any agent uses it; a
+// directory whose files changed since is loaded again.
+std::shared_ptr<SharedActor> LoadSharedCheckpoint(const std::string& dir);
+
 class NetworkAgent : public Agent {
  public:
+  // An actor used from one thread at a time.
   NetworkAgent(std::shared_ptr<ActorNetwork> actor, std::string name, bool greedy_actions = false);
+  // Shared weights (any thread).
+  NetworkAgent(std::shared_ptr<SharedActor> actor, std::string name, bool greedy_actions = false);
   std::string name() const override { return name_; }
   // Refuses a layout other than the checkpoint's.
   void Reset(const overcooked::Layout& layout, int seat) override;
@@ -65,7 +91,10 @@ class NetworkAgent : public Agent {
   const nn::Tensor& last_log_probs() const { return logp_; }
 
  private:
+  ActorNetwork& Net() { return shared_ ? shared_->ForThisThread() : *actor_; }
+  const CheckpointConfig& Config() const { return shared_ ? shared_->config() : actor_->config(); }
   std::shared_ptr<ActorNetwork> actor_;
+  std::shared_ptr<SharedActor> shared_;
   std::string name_;
   bool greedy_;
   const overcooked::Layout* layout_ = nullptr;

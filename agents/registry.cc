@@ -83,7 +83,7 @@ std::vector<AgentInfo> ListAgents() {
 std::unique_ptr<Agent> MakeAgent(const std::string& spec) {
   // A checkpoint: a directory path, or "<algorithm>:<layout>:seed<k>" under the checkpoint root.
   if (std::string dir = CheckpointDir(spec); !dir.empty())
-    return std::make_unique<NetworkAgent>(std::shared_ptr<ActorNetwork>(LoadCheckpoint(dir)), spec);
+    return std::make_unique<NetworkAgent>(LoadSharedCheckpoint(dir), spec);
   auto [name, opts] = SplitSpec(spec);
   if (name == "random" || name == "stay") {
     if (!opts.empty()) throw InputError("agent '" + name + "' takes no options");

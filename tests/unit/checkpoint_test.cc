@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 #include <sstream>
 
 #include "agents/eval.h"
@@ -41,6 +42,52 @@ std::string Dir(const std::string& name) {
   std::string d = ::testing::TempDir() + "/ckpt_" + name;
   fs::remove_all(d);
   return d;
+}
+
+// Shared weights: many agents on several threads act exactly as one private copy would, with one
+// replica per thread and one load per directory.
+TEST(Checkpoint, SharedWeightsActLikePrivateOnesOnAnyThread) {
+  ActorNetwork actor(CcConfig());
+  Rng rng(3);
+  actor.Init(rng);
+  std::string dir = Dir("shared");
+  SaveCheckpoint(dir, actor);
+  auto shared = LoadSharedCheckpoint(dir);
+  EXPECT_EQ(LoadSharedCheckpoint(dir).get(), shared.get());  // cached while in use
+  Layout L = Layout::Load("counter_circuit_o_1order", LayoutOptions{true});
+  auto play = [&](Agent& agent, uint64_t seed) {
+    agent.Reset(L, 0);
+    Rng r(seed);
+    State s = L.start_state();
+    std::vector<int> actions;
+    for (int t = 0; t < 40; ++t) {
+      int a = agent.Act(s, r);
+      actions.push_back(a);
+      uint8_t j[2] = {static_cast<uint8_t>(a), static_cast<uint8_t>((t * 5) % 6)};
+      StepResult res;
+      StepInPlace(L, s, j, res);
+    }
+    return actions;
+  };
+  NetworkAgent reference(std::shared_ptr<ActorNetwork>(LoadCheckpoint(dir)), "ref");
+  std::vector<std::vector<int>> want;
+  for (uint64_t seed = 0; seed < 4; ++seed) want.push_back(play(reference, seed));
+  std::vector<std::vector<int>> got(4);
+  std::vector<std::thread> threads;
+  for (int k = 0; k < 4; ++k)
+    threads.emplace_back([&, k] {
+      NetworkAgent agent(shared, "shared");
+      got[k] = play(agent, static_cast<uint64_t>(k));
+    });
+  for (auto& t : threads) t.join();
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(got[k], want[k]) << "thread " << k;
+  EXPECT_LE(shared->replicas(), 4u);
+  EXPECT_GE(shared->replicas(), 1u);
+  // The registry shares them too.
+  auto a = MakeAgent(dir);
+  auto b = MakeAgent(dir);
+  EXPECT_EQ(play(*a, 1), want[1]);
+  EXPECT_EQ(play(*b, 2), want[2]);
 }
 
 TEST(Checkpoint, SaveLoadPlaysIdentically) {
