@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "game/check.h"
 #include "game/overcooked.h"
 #include "game/rng.h"
 #include "game/state_json.h"
@@ -279,6 +280,34 @@ TEST(ServerNet, OpenSeatGameStartsWhenABotJoins) {
     if (j["type"] == "game_over") break;
   }
   EXPECT_EQ(states, 10);
+}
+
+TEST(ServerNet, ConnectionAndGameLimits) {
+  ServerConfig c = TestConfig();
+  c.max_connections_per_ip = 2;
+  c.max_games = 1;
+  Server server(c);
+  server.Start();
+  WsClient a, b, third;
+  a.Connect(Url(server));
+  b.Connect(Url(server));
+  EXPECT_THROW(third.Connect(Url(server)), InputError);  // 503 from the upgrade
+  a.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  b.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  (void)a.Read(milliseconds(3000));
+  (void)b.Read(milliseconds(3000));
+  const std::string create = R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}]})";
+  a.SendText(create);
+  EXPECT_EQ(json::parse(*a.Read(milliseconds(3000)))["type"], "game_start");
+  b.SendText(create);
+  json e = json::parse(*b.Read(milliseconds(3000)));
+  EXPECT_EQ(e["code"], "capacity");
+  EXPECT_FALSE(e["fatal"].get<bool>());
+  // A browser page from another origin may not open the socket.
+  a.Close();
+  for (int i = 0; i < 100 && server.metrics().connections.load() > 1; ++i) std::this_thread::sleep_for(milliseconds(10));
+  WsClient foreign;
+  EXPECT_THROW(foreign.Connect(Url(server), std::chrono::seconds(5), "http://evil.example"), InputError);
 }
 
 TEST(ServerNet, ShutdownEndsGamesWithServerShutdown) {
