@@ -81,7 +81,14 @@ Replay ReadReplay(const std::string& path) {
     ++n;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::string where = path + ":" + std::to_string(n);
-    Value row = ParseLiteral(line, Syntax::kJson, where);
+    Value row;
+    try {
+      row = ParseLiteral(line, Syntax::kJson, path);
+    } catch (const InputError& e) {
+      // The parser saw one line: report "<path>:<line>:<column>: ..." of the file.
+      const std::string m = e.what(), prefix = path + ":1:";
+      throw InputError(m.rfind(prefix, 0) == 0 ? where + ":" + m.substr(prefix.size()) : where + ": " + m);
+    }
     if (!row.is_dict()) throw InputError(where + ": expected a JSON object per line");
     if (!r.layout) r.layout = LayoutOf(row, where);
     if (const Value* t = row.Find("tick_ms"); t && t->is_int()) r.tick_ms = static_cast<int>(t->as_int());
