@@ -58,3 +58,8 @@ goat_add_test(server_render_tests
 add_test(NAME cli_serve_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
+
+goat_add_test(training_unit_tests
+  SOURCES training/ppo_test.cc
+  DEPS goat_training
+  LABELS unit)

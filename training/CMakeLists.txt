@@ -1,2 +1,7 @@
-# goat_training: rollouts, MAPPO and the population methods (arrives with issue 5).
-goat_add_library(goat_training DEPS goat_agents)
+# goat_training: rollouts, MAPPO and the population methods.
+goat_add_library(goat_training
+  SOURCES
+    ppo.cc
+    config.cc
+  DEPS goat_agents nlohmann_json::nlohmann_json)
+target_compile_definitions(goat_training PRIVATE GOAT_PRESET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/presets")

@@ -1,0 +1,53 @@
+// Training configuration: presets in training/presets/*.json (`paper`, `fast`) or a file, parsed
+// strictly — an unknown key or a bad value is an InputError naming the key.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace goat::training {
+
+struct TrainConfig {
+  std::string name;  // preset name or file
+  // Environment.
+  int envs = 200;               // parallel environments E
+  int episode_length = 400;     // T (no early termination)
+  bool old_dynamics = true;
+  bool random_start = false;    // random joint start positions every episode
+  double placement_bonus = 0;   // extra constant reward per ingredient put in a pot (SP pool: 5)
+  double shaping_horizon = 100e6;  // f_t = max(0, 1 − n_t / H)
+  int64_t env_steps = 150000000;
+  // Networks.
+  std::vector<int> conv_channels = {32, 64, 32};
+  int hidden = 64;
+  bool recurrent = true;
+  // PPO.
+  int ppo_epochs = 15;
+  int chunk_length = 10;
+  double lr_actor = 5e-4, lr_critic = 5e-4;
+  double adam_eps = 1e-5, weight_decay = 0;
+  double clip = 0.2;
+  double value_clip = 0.2;
+  double entropy_coef = 0.01;
+  double huber_delta = 10;
+  double max_grad_norm = 10;
+  double gamma = 0.99, gae_lambda = 0.95;
+  bool value_norm = true;
+  // Bookkeeping.
+  int log_interval = 10;         // iterations
+  int checkpoint_interval = 25;  // iterations
+  int eval_interval = 25;        // iterations
+  int eval_episodes = 48;
+  int threads = 2;
+};
+
+// Names of the bundled presets.
+std::vector<std::string> PresetNames();
+// A bundled preset by name, or a JSON file by path; keys absent from the file keep the `paper`
+// defaults above.
+TrainConfig LoadTrainConfig(const std::string& name_or_path);
+TrainConfig ParseTrainConfig(const std::string& json, const std::string& source);
+std::string TrainConfigJson(const TrainConfig& c);
+
+}  // namespace goat::training
