@@ -15,8 +15,9 @@ using namespace goat::overcooked;
 
 ActorNetwork::ActorNetwork(const CheckpointConfig& c) : c_(c) {
   if (c.type == "recurrent" || c.type == "feedforward") {
-    rnn_ = std::make_unique<RecurrentNet>(NetConfig{c.width, c.height, c.channels, c.hidden,
-                                                    c.outputs, c.type == "recurrent", 0.01f});
+    NetConfig nc{c.width, c.height, c.channels, c.hidden, c.outputs, c.type == "recurrent", 0.01f};
+    nc.conv = c.conv;
+    rnn_ = std::make_unique<RecurrentNet>(nc);
   } else if (c.type == "mlp") {
     mlp_ = std::make_unique<MlpPolicy>(c.channels, c.hidden, c.outputs);
   } else {
@@ -38,7 +39,11 @@ std::string CheckpointConfigJson(const CheckpointConfig& c) {
   out += ", \"width\": " + std::to_string(c.width) + ", \"height\": " + std::to_string(c.height) +
          ", \"channels\": " + std::to_string(c.channels) +
          ", \"hidden\": " + std::to_string(c.hidden) +
-         ", \"outputs\": " + std::to_string(c.outputs) + "},\n  \"observation\": ";
+         ", \"outputs\": " + std::to_string(c.outputs);
+  if (c.type != "mlp")
+    out += ", \"conv\": [" + std::to_string(c.conv[0]) + ", " + std::to_string(c.conv[1]) + ", " +
+           std::to_string(c.conv[2]) + "]";
+  out += "},\n  \"observation\": ";
   AppendJsonString(out, c.observation);
   out += ",\n  \"layout\": ";
   AppendJsonString(out, c.layout);
@@ -85,7 +90,7 @@ CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source
   if (!a.is_dict()) fail("\"architecture\" must be an object");
   for (const auto& [k, val] : a.as_dict())
     if (k != "type" && k != "width" && k != "height" && k != "channels" && k != "hidden" &&
-        k != "outputs")
+        k != "outputs" && k != "conv")
       fail("architecture: unknown key \"" + k + "\"");
   c.type = str(a, "type");
   c.width = static_cast<int>(integer(a, "width", 1, kMaxSide));
@@ -93,6 +98,16 @@ CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source
   c.channels = static_cast<int>(integer(a, "channels", 1, 1024));
   c.hidden = static_cast<int>(integer(a, "hidden", 1, 4096));
   c.outputs = static_cast<int>(integer(a, "outputs", 1, 4096));
+  if (const Value* conv = a.Find("conv")) {  // absent: the paper's 32-64-32
+    if (!conv->is_list() || conv->as_list().size() != 3)
+      fail("architecture.conv must be a list of three channel counts");
+    for (int i = 0; i < 3; ++i) {
+      const Value& w = conv->as_list()[i];
+      if (!w.is_int() || w.as_int() < 1 || w.as_int() > 1024)
+        fail("architecture.conv entries must be integers from 1 to 1024");
+      c.conv[i] = static_cast<int>(w.as_int());
+    }
+  }
   c.observation = str(v, "observation");
   if (c.observation != "lossless" && c.observation != "featurize")
     fail("\"observation\" must be lossless or featurize");

@@ -8,6 +8,7 @@
 // Loading validates the config strictly and the tensors by name, shape and dtype.
 #pragma once
 
+#include <array>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -23,6 +24,7 @@ namespace goat::agents {
 struct CheckpointConfig {
   std::string type = "recurrent";  // recurrent (CNN+GRU), feedforward (CNN), mlp (featurize MLP)
   int width = 0, height = 0, channels = 26, hidden = 64, outputs = 6;
+  std::array<int, 3> conv = {32, 64, 32};  // CNN widths (recurrent / feedforward)
   std::string observation = "lossless";
   std::string layout;
   bool old_dynamics = false;

@@ -20,11 +20,11 @@ void Reshaped(const Tensor& src, std::vector<int> shape, Tensor& dst) {
 }
 }  // namespace
 
-ConvTrunk::ConvTrunk(int channels, int width, int height, int hidden)
-    : conv1_(channels, 32),
-      conv2_(32, 64),
-      conv3_(64, 32),
-      fc1_(32 * width * height, hidden),
+ConvTrunk::ConvTrunk(int channels, int width, int height, int hidden, std::array<int, 3> conv)
+    : conv1_(channels, conv[0]),
+      conv2_(conv[0], conv[1]),
+      conv3_(conv[1], conv[2]),
+      fc1_(conv[2] * width * height, hidden),
       fc2_(hidden, hidden),
       fc3_(hidden, hidden),
       ln1_(hidden),
@@ -93,7 +93,7 @@ void ConvTrunk::Backward(const Tensor& d) {
 
 RecurrentNet::RecurrentNet(const NetConfig& c)
     : c_(c),
-      trunk_(c.channels, c.width, c.height, c.hidden),
+      trunk_(c.channels, c.width, c.height, c.hidden, c.conv),
       gru_(c.hidden, c.hidden),
       gru_ln_(c.hidden),
       head_(c.hidden, c.outputs) {

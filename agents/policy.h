@@ -8,6 +8,7 @@
 // Observations are channels-last [N, X, Y, C] (the lossless encoding's own layout).
 #pragma once
 
+#include <array>
 #include <memory>
 #include <string>
 
@@ -22,11 +23,13 @@ struct NetConfig {
   int outputs = 6;
   bool recurrent = true;
   float head_gain = 0.01f;  // 0.01 for policy logits, 1 for a value head
+  std::array<int, 3> conv = {32, 64, 32};  // CNN widths (the fast preset uses 16-32-16)
 };
 
 class ConvTrunk : public nn::Module {
  public:
-  ConvTrunk(int channels, int width, int height, int hidden);
+  ConvTrunk(int channels, int width, int height, int hidden,
+            std::array<int, 3> conv = {32, 64, 32});
   void Init(Rng& rng);
   // obs [N, X, Y, C] → features [N, hidden]; keeps what Backward needs.
   const nn::Tensor& Forward(const nn::Tensor& obs);

@@ -44,6 +44,32 @@ std::string Dir(const std::string& name) {
   return d;
 }
 
+// The fast preset's narrow CNN (16-32-16) round-trips, and a config without "conv" means the
+// paper's 32-64-32.
+TEST(Checkpoint, ConvWidthsRoundTrip) {
+  CheckpointConfig c = CcConfig();
+  c.type = "feedforward";
+  c.conv = {16, 32, 16};
+  ActorNetwork actor(c);
+  Rng rng(2);
+  actor.Init(rng);
+  EXPECT_EQ(actor.module().State().at("trunk.conv1.weight").shape()[0], 16);
+  std::string dir = Dir("narrow");
+  SaveCheckpoint(dir, actor);
+  auto loaded = LoadCheckpoint(dir);
+  EXPECT_EQ(loaded->config().conv, (std::array<int, 3>{16, 32, 16}));
+  auto a = actor.module().State(), b = loaded->module().State();
+  ASSERT_EQ(a.size(), b.size());
+  for (auto& [name, t] : a)
+    for (int64_t i = 0; i < t.size(); ++i) ASSERT_EQ(t.data()[i], b.at(name).data()[i]) << name;
+  std::string cfg = ReadFile(dir + "/config.json");
+  size_t at = cfg.find(", \"conv\": [16, 32, 16]");
+  ASSERT_NE(at, std::string::npos) << cfg;
+  cfg.erase(at, std::string(", \"conv\": [16, 32, 16]").size());
+  CheckpointConfig plain = ParseCheckpointConfig(ParseLiteral(cfg, Syntax::kJson, "cfg"), "cfg");
+  EXPECT_EQ(plain.conv, (std::array<int, 3>{32, 64, 32}));
+}
+
 // Shared weights: many agents on several threads act exactly as one private copy would, with one
 // replica per thread and one load per directory.
 TEST(Checkpoint, SharedWeightsActLikePrivateOnesOnAnyThread) {
