@@ -1,0 +1,93 @@
+// Self-play MAPPO: determinism by seed and thread count, resume equivalence, and that the
+// update moves the policy.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "training/self_play.h"
+
+namespace goat::training {
+namespace {
+
+TrainConfig Tiny(bool recurrent, int threads = 1) {
+  TrainConfig c;
+  c.envs = 3;
+  c.episode_length = 20;
+  c.chunk_length = 10;
+  c.ppo_epochs = 2;
+  c.conv_channels = {4, 8, 4};
+  c.hidden = 16;
+  c.recurrent = recurrent;
+  c.threads = threads;
+  c.shaping_horizon = 1000;
+  return c;
+}
+
+// The stats without wall-clock timings.
+std::string Deterministic(const IterationStats& s) {
+  nlohmann::json j = nlohmann::json::parse(s.Json());
+  j.erase("rollout_s");
+  j.erase("inference_s");
+  j.erase("update_s");
+  return j.dump();
+}
+
+std::vector<float> Params(SelfPlayTrainer& t) {
+  std::vector<float> out;
+  for (auto& [name, p] : t.actor().module().Parameters())
+    out.insert(out.end(), p->value.data(), p->value.data() + p->value.size());
+  for (auto& [name, p] : t.critic().Parameters())
+    out.insert(out.end(), p->value.data(), p->value.data() + p->value.size());
+  return out;
+}
+
+TEST(SelfPlay, DeterministicForASeedOnAnyThreadCount) {
+  for (bool recurrent : {false, true}) {
+    SelfPlayTrainer a(Tiny(recurrent, 1), "cramped_room", 7), b(Tiny(recurrent, 2), "cramped_room", 7);
+    for (int i = 0; i < 2; ++i) EXPECT_EQ(Deterministic(a.Iterate()), Deterministic(b.Iterate()));
+    EXPECT_EQ(Params(a), Params(b));
+    EXPECT_EQ(a.env_steps(), 2 * 3 * 20);
+    SelfPlayTrainer c(Tiny(recurrent, 1), "cramped_room", 8);
+    c.Iterate();
+    c.Iterate();
+    EXPECT_NE(Params(a), Params(c));
+  }
+}
+
+TEST(SelfPlay, ResumedRunEndsWhereAnUninterruptedOneDoes) {
+  for (bool recurrent : {false, true}) {
+    SelfPlayTrainer straight(Tiny(recurrent), "cramped_room", 3);
+    for (int i = 0; i < 3; ++i) straight.Iterate();
+    SelfPlayTrainer first(Tiny(recurrent), "cramped_room", 3);
+    first.Iterate();
+    const std::string dir = testing::TempDir() + "/goat-sp-resume-" + (recurrent ? "r" : "f");
+    std::filesystem::remove_all(dir);
+    first.SaveState(dir);
+    SelfPlayTrainer resumed(Tiny(recurrent), "cramped_room", 3);
+    resumed.LoadState(dir);
+    EXPECT_EQ(resumed.iteration(), 1);
+    resumed.Iterate();
+    IterationStats last = resumed.Iterate();
+    EXPECT_EQ(last.iteration, 3);
+    EXPECT_EQ(Params(resumed), Params(straight));
+  }
+}
+
+TEST(SelfPlay, UpdateChangesThePolicyAndReportsSaneStatistics) {
+  SelfPlayTrainer t(Tiny(false), "cramped_room", 1);
+  std::vector<float> before = Params(t);
+  IterationStats s = t.Iterate();
+  EXPECT_NE(Params(t), before);
+  EXPECT_GT(s.entropy, 1.5);  // near log 6 = 1.79 at the start
+  EXPECT_LE(s.entropy, std::log(6.0) + 1e-6);
+  EXPECT_NEAR(s.ratio, 1.0, 0.1);
+  EXPECT_GT(s.actor_grad_norm, 0);
+  EXPECT_GT(s.critic_grad_norm, 0);
+  EXPECT_DOUBLE_EQ(s.shaping_factor, 1.0);
+  IterationStats s2 = t.Iterate();
+  EXPECT_NEAR(s2.shaping_factor, 1.0 - 60.0 / 1000.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace goat::training

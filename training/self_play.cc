@@ -1,0 +1,317 @@
+#include "training/self_play.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "agents/nn/heads.h"
+#include "agents/nn/safetensors.h"
+#include "game/check.h"
+#include "game/encodings.h"
+#include "game/env.h"
+
+namespace goat::training {
+namespace ov = goat::overcooked;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// Copies rows [first, first + count) of a [rows, ...] tensor into `out` ([count, ...]).
+void SliceRows(const nn::Tensor& src, int64_t first, int64_t count, nn::Tensor& out) {
+  std::vector<int> shape = src.shape();
+  const int64_t row = src.size() / shape[0];
+  shape[0] = static_cast<int>(count);
+  out.Resize(shape);
+  std::copy(src.data() + first * row, src.data() + (first + count) * row, out.data());
+}
+
+}  // namespace
+
+std::string IterationStats::Json() const {
+  nlohmann::json j = {{"iteration", iteration},         {"env_steps", env_steps},
+                      {"shaping_factor", shaping_factor}, {"sparse_return", sparse_return},
+                      {"shaped_return", shaped_return}, {"deliveries", deliveries},
+                      {"policy_loss", policy_loss},     {"value_loss", value_loss},
+                      {"entropy", entropy},             {"ratio", ratio},
+                      {"clip_fraction", clip_fraction}, {"actor_grad_norm", actor_grad_norm},
+                      {"critic_grad_norm", critic_grad_norm}, {"rollout_s", rollout_s},
+                      {"inference_s", inference_s},     {"update_s", update_s}};
+  return j.dump();
+}
+
+SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& layout,
+                                 uint64_t seed)
+    : config_(config),
+      layout_(ov::Layout::Load(layout, ov::LayoutOptions{config.old_dynamics})),
+      seed_(seed) {
+  if (layout_.num_players() != 2) throw InputError("self-play needs a two-player layout");
+  agents::CheckpointConfig ac;
+  ac.type = config.recurrent ? "recurrent" : "feedforward";
+  ac.width = layout_.width();
+  ac.height = layout_.height();
+  ac.hidden = config.hidden;
+  ac.conv = {config.conv_channels[0], config.conv_channels[1], config.conv_channels[2]};
+  ac.layout = layout_.name();
+  ac.old_dynamics = config.old_dynamics;
+  ac.horizon = config.episode_length;
+  ac.algorithm = "sp";
+  ac.seed = static_cast<int64_t>(seed);
+  actor_ = std::make_unique<agents::ActorNetwork>(ac);
+  agents::NetConfig cc{layout_.width(), layout_.height(), 2 * ov::kLosslessChannels, config.hidden,
+                       1, config.recurrent, 1.0f};
+  cc.conv = ac.conv;
+  critic_ = std::make_unique<agents::RecurrentNet>(cc);
+  Rng init(seed);
+  Rng a = init.Fork(1), c = init.Fork(2);
+  actor_->Init(a);
+  critic_->Init(c);
+  nn::AdamOptions ao;
+  ao.lr = static_cast<float>(config.lr_actor);
+  ao.eps = static_cast<float>(config.adam_eps);
+  ao.weight_decay = static_cast<float>(config.weight_decay);
+  actor_opt_ = std::make_unique<nn::Adam>(actor_->module().Parameters(), ao);
+  ao.lr = static_cast<float>(config.lr_critic);
+  critic_opt_ = std::make_unique<nn::Adam>(critic_->Parameters(), ao);
+  pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
+  T_ = config.episode_length;
+  N_ = 2 * config.envs;
+  chunks_ = config.recurrent ? T_ / config.chunk_length : 1;
+}
+
+void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
+  const int E = config_.envs, T = T_, N = N_;
+  const int W = layout_.width(), H = layout_.height();
+  const size_t cell26 = ov::kLosslessChannels, one = ov::LosslessSize(layout_);
+  const int hidden = config_.hidden;
+  obs_.Resize({T * N, W, H, static_cast<int>(cell26)});
+  cobs_.Resize({T * N, W, H, static_cast<int>(2 * cell26)});
+  actions_.assign(static_cast<size_t>(T) * N, 4);
+  logp_.assign(static_cast<size_t>(T) * N, 0);
+  values_.assign(static_cast<size_t>(T + 1) * N, 0);
+  rewards_.assign(static_cast<size_t>(T) * N, 0);
+  next_mask_.assign(static_cast<size_t>(T) * N, 1);
+  start_mask_.assign(static_cast<size_t>(T) * N, 1);
+  const int L = config_.recurrent ? config_.chunk_length : T;
+  h_actor_.assign(config_.recurrent ? T / L : 0, nn::Tensor());
+  h_critic_.assign(config_.recurrent ? T / L : 0, nn::Tensor());
+
+  std::vector<ov::Env> envs;
+  envs.reserve(E);
+  for (int e = 0; e < E; ++e) envs.emplace_back(layout_, T);
+  nn::Tensor h_a({N, hidden}), h_c({N, hidden}), obs_t, cobs_t, logits, logp_t, v_t;
+  const double f = std::max(0.0, 1.0 - static_cast<double>(env_steps_) / config_.shaping_horizon);
+  st.shaping_factor = f;
+  double sparse_total = 0, shaped_total = 0, deliveries = 0;
+  std::vector<float> both(2 * one);
+  std::vector<float> masks(N, 0);
+  double inference = 0;
+  const int threads = pool_->num_threads();
+  std::vector<std::vector<float>> scratch(threads, std::vector<float>(2 * one));
+  for (int t = 0; t < T; ++t) {
+    float* o = obs_.data() + static_cast<size_t>(t) * N * one;
+    float* co = cobs_.data() + static_cast<size_t>(t) * N * 2 * one;
+    // Encode every seat (own view) and the critic's [own, other] planes, in parallel.
+    pool_->ParallelFor(threads, [&](int k) {
+      std::vector<float>& buf = scratch[k];
+      for (int e = k; e < E; e += threads) {
+        ov::EncodeLosslessBoth(layout_, envs[e].state(), T, buf.data());
+        for (int s = 0; s < 2; ++s) {
+          const float* own = buf.data() + s * one;
+          const float* other = buf.data() + (1 - s) * one;
+          std::copy(own, own + one, o + (2 * e + s) * one);
+          float* c = co + (2 * e + s) * 2 * one;
+          for (size_t cell = 0; cell < one / cell26; ++cell) {
+            std::copy(own + cell * cell26, own + (cell + 1) * cell26, c + cell * 2 * cell26);
+            std::copy(other + cell * cell26, other + (cell + 1) * cell26, c + cell * 2 * cell26 + cell26);
+          }
+        }
+      }
+    });
+    if (config_.recurrent && t % L == 0) {
+      h_actor_[t / L] = h_a;
+      h_critic_[t / L] = h_c;
+    }
+    std::fill(masks.begin(), masks.end(), t == 0 ? 0.f : 1.f);
+    for (int n = 0; n < N; ++n) start_mask_[static_cast<size_t>(t) * N + n] = masks[n];
+    const auto ti = Clock::now();
+    SliceRows(obs_, static_cast<int64_t>(t) * N, N, obs_t);
+    SliceRows(cobs_, static_cast<int64_t>(t) * N, N, cobs_t);
+    actor_->recurrent()->Step(obs_t, h_a, masks.data(), logits);
+    critic_->Step(cobs_t, h_c, masks.data(), v_t);
+    inference += Since(ti);
+    nn::MaskedLogSoftmax(logits, nullptr, logp_t);
+    for (int n = 0; n < N; ++n) {
+      const size_t i = static_cast<size_t>(t) * N + n;
+      const int a = nn::SampleCategorical(logp_t.data() + n * 6, 6, rng);
+      actions_[i] = a;
+      logp_[i] = logp_t.data()[n * 6 + a];
+      values_[i] = v_t.data()[n];
+    }
+    pool_->ParallelFor(threads, [&](int k) {
+      for (int e = k; e < E; e += threads) {
+        const size_t i = static_cast<size_t>(t) * N + 2 * e;
+        const uint8_t joint[2] = {static_cast<uint8_t>(actions_[i]), static_cast<uint8_t>(actions_[i + 1])};
+        const ov::StepResult& r = envs[e].Step(joint);
+        const double team = r.sparse[0] + r.sparse[1];
+        for (int s = 0; s < 2; ++s) {
+          double bonus = 0;
+          if (config_.placement_bonus > 0 &&
+              (r.events[s] & ((1u << ov::kPottingOnion) | (1u << ov::kPottingTomato))))
+            bonus = config_.placement_bonus;
+          rewards_[i + s] = static_cast<float>(team + f * r.shaped[s] + bonus);
+        }
+        if (t == T - 1) next_mask_[i] = next_mask_[i + 1] = 0;
+      }
+    });
+  }
+  for (int e = 0; e < E; ++e) {
+    sparse_total += envs[e].total_sparse();
+    shaped_total += envs[e].shaped_by_agent()[0] + envs[e].shaped_by_agent()[1];
+    deliveries += envs[e].total_sparse() / 20.0;
+  }
+  st.sparse_return = sparse_total / E;
+  st.shaped_return = shaped_total / (2.0 * E);
+  st.deliveries = deliveries / E;
+  st.inference_s = inference;
+  env_steps_ += static_cast<int64_t>(E) * T;
+}
+
+void SelfPlayTrainer::Update(IterationStats& st) {
+  const int T = T_, N = N_;
+  const size_t total = static_cast<size_t>(T) * N;
+  // GAE on de-normalised values; the terminal value is masked out.
+  std::vector<float> v_denorm(values_.size());
+  for (size_t i = 0; i < values_.size(); ++i)
+    v_denorm[i] = config_.value_norm ? value_norm_.Denormalize(values_[i]) : values_[i];
+  adv_.assign(total, 0);
+  returns_.assign(total, 0);
+  ComputeGae(T, N, rewards_.data(), v_denorm.data(), next_mask_.data(),
+             static_cast<float>(config_.gamma), static_cast<float>(config_.gae_lambda), adv_.data(),
+             returns_.data());
+  StandardizeAdvantages(adv_);
+  const int L = config_.recurrent ? config_.chunk_length : T;
+  const int chunks = T / L;
+  const double scale_all = 1.0 / static_cast<double>(chunks);
+  nn::Tensor chunk_obs, d_out;
+  std::vector<float> target(total), d_v;
+  auto actor_params = actor_->module().Parameters();
+  auto critic_params = critic_->Parameters();
+  agents::RecurrentNet& actor = *actor_->recurrent();
+  double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0, agn = 0, cgn = 0;
+  nn::Tensor h0_zero({N, config_.hidden});
+  for (int epoch = 0; epoch < config_.ppo_epochs; ++epoch) {
+    actor_->module().ZeroGrad();
+    for (int c = 0; c < chunks; ++c) {
+      const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
+      SliceRows(obs_, first, rows, chunk_obs);
+      const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
+                                                    start_mask_.data() + first);
+      d_out.Resize({static_cast<int>(rows), 6});
+      PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
+                                     logp_.data() + first, adv_.data() + first,
+                                     static_cast<float>(config_.clip),
+                                     static_cast<float>(config_.entropy_coef), d_out.data());
+      for (int64_t k = 0; k < d_out.size(); ++k) d_out.data()[k] *= static_cast<float>(scale_all);
+      actor.BackwardSequence(d_out);
+      pl += s.policy_loss * scale_all;
+      ent += s.entropy * scale_all;
+      ratio += s.ratio * scale_all;
+      clipf += s.clip_fraction * scale_all;
+    }
+    agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm));
+    actor_opt_->Step();
+
+    critic_->ZeroGrad();
+    if (config_.value_norm) value_norm_.Update(returns_.data(), total);  // every evaluation (§2.1.2)
+    for (size_t i = 0; i < total; ++i)
+      target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
+    for (int c = 0; c < chunks; ++c) {
+      const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
+      SliceRows(cobs_, first, rows, chunk_obs);
+      const nn::Tensor& v = critic_->ForwardSequence(chunk_obs, L, config_.recurrent ? h_critic_[c] : h0_zero,
+                                                     start_mask_.data() + first);
+      d_v.resize(static_cast<size_t>(rows));
+      vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
+                      static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
+                      d_v.data()) * scale_all;
+      d_out.Resize({static_cast<int>(rows), 1});
+      for (int64_t k = 0; k < rows; ++k) d_out.data()[k] = static_cast<float>(d_v[k] * scale_all);
+      critic_->BackwardSequence(d_out);
+    }
+    cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm));
+    critic_opt_->Step();
+  }
+  const double inv = 1.0 / config_.ppo_epochs;
+  st.policy_loss = pl * inv;
+  st.value_loss = vl * inv;
+  st.entropy = ent * inv;
+  st.ratio = ratio * inv;
+  st.clip_fraction = clipf * inv;
+  st.actor_grad_norm = agn * inv;
+  st.critic_grad_norm = cgn * inv;
+}
+
+IterationStats SelfPlayTrainer::Iterate() {
+  IterationStats st;
+  Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
+  const auto t0 = Clock::now();
+  Rollout(rng, st);
+  st.rollout_s = Since(t0);
+  const auto t1 = Clock::now();
+  Update(st);
+  st.update_s = Since(t1);
+  ++iteration_;
+  st.iteration = iteration_;
+  st.env_steps = env_steps_;
+  return st;
+}
+
+void SelfPlayTrainer::SaveState(const std::string& dir) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir);
+  agents::CheckpointConfig ac = actor_->config();
+  ac.steps = env_steps_;
+  std::map<std::string, nn::Tensor> state;
+  for (auto& [k, t] : critic_->State()) state["critic." + k] = t;
+  for (auto& [k, t] : actor_opt_->StateDict()) state["actor_opt." + k] = t;
+  for (auto& [k, t] : critic_opt_->StateDict()) state["critic_opt." + k] = t;
+  agents::SaveCheckpoint(dir, *actor_);
+  nn::WriteSafetensors(dir + "/trainer.safetensors", state, {});
+  nlohmann::json j = {{"iteration", iteration_},
+                      {"env_steps", env_steps_},
+                      {"seed", seed_},
+                      {"value_norm", {value_norm_.running_mean(), value_norm_.running_mean_sq(), value_norm_.debias()}}};
+  std::ofstream(dir + "/trainer.json") << j.dump(2) << "\n";
+}
+
+void SelfPlayTrainer::LoadState(const std::string& dir) {
+  auto loaded = agents::LoadCheckpoint(dir);
+  actor_->module().LoadState(loaded->module().State());
+  nn::SafetensorsFile f = nn::ReadSafetensors(dir + "/trainer.safetensors");
+  std::map<std::string, nn::Tensor> critic, aopt, copt;
+  for (auto& [k, t] : f.tensors) {
+    if (k.rfind("critic.", 0) == 0) critic[k.substr(7)] = t;
+    else if (k.rfind("actor_opt.", 0) == 0) aopt[k.substr(10)] = t;
+    else if (k.rfind("critic_opt.", 0) == 0) copt[k.substr(11)] = t;
+  }
+  critic_->LoadState(critic);
+  actor_opt_->LoadStateDict(aopt);
+  critic_opt_->LoadStateDict(copt);
+  std::ifstream in(dir + "/trainer.json");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  nlohmann::json j = nlohmann::json::parse(ss.str(), nullptr, false);
+  if (j.is_discarded() || !j.contains("iteration")) throw InputError(dir + "/trainer.json: not a trainer state");
+  iteration_ = j["iteration"].get<int64_t>();
+  env_steps_ = j["env_steps"].get<int64_t>();
+  value_norm_.SetState(j["value_norm"][0].get<double>(), j["value_norm"][1].get<double>(),
+                       j["value_norm"][2].get<double>());
+}
+
+}  // namespace goat::training
