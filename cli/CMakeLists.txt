@@ -11,5 +11,6 @@ goat_add_executable(goat_cli
     cmd_serve.cc
     cmd_render.cc
     cmd_bench_server.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_render CLI11::CLI11)
+    cmd_train.cc
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_render goat_training CLI11::CLI11)
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -18,5 +18,6 @@ void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
+Runner RegisterTrain(CLI::App& app);
 
 }  // namespace goat::cli

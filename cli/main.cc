@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterAgents);
   add(goat::cli::RegisterServe);
   add(goat::cli::RegisterRender);
+  add(goat::cli::RegisterTrain);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

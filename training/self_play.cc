@@ -81,7 +81,7 @@ SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& l
   pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
   T_ = config.episode_length;
   N_ = 2 * config.envs;
-  chunks_ = config.recurrent ? T_ / config.chunk_length : 1;
+  chunks_ = T_ / config.chunk_length;
 }
 
 void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
@@ -97,7 +97,7 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
   rewards_.assign(static_cast<size_t>(T) * N, 0);
   next_mask_.assign(static_cast<size_t>(T) * N, 1);
   start_mask_.assign(static_cast<size_t>(T) * N, 1);
-  const int L = config_.recurrent ? config_.chunk_length : T;
+  const int L = config_.chunk_length;
   h_actor_.assign(config_.recurrent ? T / L : 0, nn::Tensor());
   h_critic_.assign(config_.recurrent ? T / L : 0, nn::Tensor());
 
@@ -195,7 +195,9 @@ void SelfPlayTrainer::Update(IterationStats& st) {
              static_cast<float>(config_.gamma), static_cast<float>(config_.gae_lambda), adv_.data(),
              returns_.data());
   StandardizeAdvantages(adv_);
-  const int L = config_.recurrent ? config_.chunk_length : T;
+  // Feed-forward nets use the same time slices as minibatch pieces (bounded memory); the
+  // gradient is accumulated over all of them, so it is still one step on the whole batch.
+  const int L = config_.chunk_length;
   const int chunks = T / L;
   const double scale_all = 1.0 / static_cast<double>(chunks);
   nn::Tensor chunk_obs, d_out;
