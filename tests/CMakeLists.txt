@@ -63,3 +63,6 @@ goat_add_test(training_unit_tests
   SOURCES training/ppo_test.cc training/self_play_test.cc
   DEPS goat_training nlohmann_json::nlohmann_json
   LABELS unit)
+add_test(NAME cli_train_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_train_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
