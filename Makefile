@@ -6,9 +6,23 @@ BUILD_TYPE ?= Release
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 SANITIZE_DIR ?= build-sanitize
 
-# Debian packages the build and tests need (checked with dpkg, installed only when missing).
+# Debian packages the build needs, and those only the tests need (checked with dpkg, installed
+# only when missing).
 DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev libeigen3-dev \
-                libgtest-dev libgmock-dev libboost-dev libopencv-dev chromium
+                libgtest-dev libgmock-dev libboost-dev libopencv-dev
+TEST_DEB_PACKAGES := chromium
+
+# $(call install_missing,PACKAGES)
+define install_missing
+	@missing=""; for p in $(1); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing missing Debian packages:$$missing"; \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+endef
 
 .PHONY: all deps e2e-deps configure build run test test-sanitize bench check-parity format clean
 HOST ?= 127.0.0.1
@@ -17,19 +31,13 @@ PORT ?= 8080
 all: build
 
 deps:
-	@missing=""; for p in $(DEB_PACKAGES); do \
-	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
-	done; \
-	if [ -n "$$missing" ]; then \
-	  echo "installing missing Debian packages:$$missing"; \
-	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
-	fi
+	$(call install_missing,$(DEB_PACKAGES))
 
 # The browser test's npm package (playwright-core, pinned by tests/e2e/package-lock.json).
 # Node.js and npm come from Debian only when the machine has none (a NodeSource nodejs ships its
 # own npm, which Debian's npm package would conflict with).
 e2e-deps: deps
+	$(call install_missing,$(TEST_DEB_PACKAGES))
 	@command -v npm >/dev/null || { SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm; }
 	@[ -d tests/e2e/node_modules/playwright-core ] || (cd tests/e2e && npm ci --no-audit --no-fund)
