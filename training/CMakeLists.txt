@@ -4,5 +4,6 @@ goat_add_library(goat_training
     ppo.cc
     config.cc
     self_play.cc
+    cmg.cc
   DEPS goat_agents nlohmann_json::nlohmann_json)
 target_compile_definitions(goat_training PRIVATE GOAT_PRESET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/presets")
