@@ -81,7 +81,6 @@ SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& l
   pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
   T_ = config.episode_length;
   N_ = 2 * config.envs;
-  chunks_ = T_ / config.chunk_length;
 }
 
 void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
@@ -142,8 +141,11 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
     const auto ti = Clock::now();
     SliceRows(obs_, static_cast<int64_t>(t) * N, N, obs_t);
     SliceRows(cobs_, static_cast<int64_t>(t) * N, N, cobs_t);
-    actor_->recurrent()->Step(obs_t, h_a, masks.data(), logits);
-    critic_->Step(cobs_t, h_c, masks.data(), v_t);
+    // Actor and critic are separate networks: one thread each.
+    pool_->ParallelFor(2, [&](int k) {
+      if (k == 0) actor_->recurrent()->Step(obs_t, h_a, masks.data(), logits);
+      else critic_->Step(cobs_t, h_c, masks.data(), v_t);
+    });
     inference += Since(ti);
     nn::MaskedLogSoftmax(logits, nullptr, logp_t);
     for (int n = 0; n < N; ++n) {
@@ -207,47 +209,55 @@ void SelfPlayTrainer::Update(IterationStats& st) {
   agents::RecurrentNet& actor = *actor_->recurrent();
   double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0, agn = 0, cgn = 0;
   nn::Tensor h0_zero({N, config_.hidden});
+  // The actor's and the critic's passes of an epoch are independent (separate networks,
+  // buffers and optimisers), so they run on two threads; the numbers do not depend on the
+  // thread count.
+  nn::Tensor chunk_cobs, d_outc;
   for (int epoch = 0; epoch < config_.ppo_epochs; ++epoch) {
-    actor_->module().ZeroGrad();
-    for (int c = 0; c < chunks; ++c) {
-      const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
-      SliceRows(obs_, first, rows, chunk_obs);
-      const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
-                                                    start_mask_.data() + first);
-      d_out.Resize({static_cast<int>(rows), 6});
-      PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
-                                     logp_.data() + first, adv_.data() + first,
-                                     static_cast<float>(config_.clip),
-                                     static_cast<float>(config_.entropy_coef), d_out.data());
-      for (int64_t k = 0; k < d_out.size(); ++k) d_out.data()[k] *= static_cast<float>(scale_all);
-      actor.BackwardSequence(d_out);
-      pl += s.policy_loss * scale_all;
-      ent += s.entropy * scale_all;
-      ratio += s.ratio * scale_all;
-      clipf += s.clip_fraction * scale_all;
-    }
-    agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm));
-    actor_opt_->Step();
-
-    critic_->ZeroGrad();
     if (config_.value_norm) value_norm_.Update(returns_.data(), total);  // every evaluation (§2.1.2)
     for (size_t i = 0; i < total; ++i)
       target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
-    for (int c = 0; c < chunks; ++c) {
-      const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
-      SliceRows(cobs_, first, rows, chunk_obs);
-      const nn::Tensor& v = critic_->ForwardSequence(chunk_obs, L, config_.recurrent ? h_critic_[c] : h0_zero,
-                                                     start_mask_.data() + first);
-      d_v.resize(static_cast<size_t>(rows));
-      vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
-                      static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
-                      d_v.data()) * scale_all;
-      d_out.Resize({static_cast<int>(rows), 1});
-      for (int64_t k = 0; k < rows; ++k) d_out.data()[k] = static_cast<float>(d_v[k] * scale_all);
-      critic_->BackwardSequence(d_out);
-    }
-    cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm));
-    critic_opt_->Step();
+    pool_->ParallelFor(2, [&](int k) {
+      if (k == 0) {
+        actor_->module().ZeroGrad();
+        for (int c = 0; c < chunks; ++c) {
+          const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
+          SliceRows(obs_, first, rows, chunk_obs);
+          const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
+                                                        start_mask_.data() + first);
+          d_out.Resize({static_cast<int>(rows), 6});
+          PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
+                                         logp_.data() + first, adv_.data() + first,
+                                         static_cast<float>(config_.clip),
+                                         static_cast<float>(config_.entropy_coef), d_out.data());
+          for (int64_t j = 0; j < d_out.size(); ++j) d_out.data()[j] *= static_cast<float>(scale_all);
+          actor.BackwardSequence(d_out);
+          pl += s.policy_loss * scale_all;
+          ent += s.entropy * scale_all;
+          ratio += s.ratio * scale_all;
+          clipf += s.clip_fraction * scale_all;
+        }
+        agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm));
+        actor_opt_->Step();
+      } else {
+        critic_->ZeroGrad();
+        for (int c = 0; c < chunks; ++c) {
+          const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
+          SliceRows(cobs_, first, rows, chunk_cobs);
+          const nn::Tensor& v = critic_->ForwardSequence(chunk_cobs, L, config_.recurrent ? h_critic_[c] : h0_zero,
+                                                         start_mask_.data() + first);
+          d_v.resize(static_cast<size_t>(rows));
+          vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
+                          static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
+                          d_v.data()) * scale_all;
+          d_outc.Resize({static_cast<int>(rows), 1});
+          for (int64_t j = 0; j < rows; ++j) d_outc.data()[j] = static_cast<float>(d_v[j] * scale_all);
+          critic_->BackwardSequence(d_outc);
+        }
+        cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm));
+        critic_opt_->Step();
+      }
+    });
   }
   const double inv = 1.0 / config_.ppo_epochs;
   st.policy_loss = pl * inv;

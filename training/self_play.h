@@ -63,7 +63,7 @@ class SelfPlayTrainer {
   int64_t iteration_ = 0;
   int64_t env_steps_ = 0;
   // Iteration buffers, time-major [T, N] with N = 2E (seat s of env e is n = 2e + s).
-  int T_ = 0, N_ = 0, chunks_ = 0;
+  int T_ = 0, N_ = 0;
   nn::Tensor obs_, cobs_;              // [T·N, W, H, 26], [T·N, W, H, 52]
   std::vector<int> actions_;
   std::vector<float> logp_, values_, rewards_, next_mask_, adv_, returns_, start_mask_;
