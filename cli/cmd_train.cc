@@ -12,7 +12,9 @@
 
 #include "cli/commands.h"
 #include "game/check.h"
+#include "training/bc.h"
 #include "training/config.h"
+#include "training/human_data.h"
 #include "training/self_play.h"
 
 namespace goat::cli {
@@ -29,7 +31,7 @@ struct TrainArgs {
   bool resume = false;
   int64_t iterations = 0;  // 0: until the preset's env_steps
   int threads = 0;
-  bool old_dynamics_flag = false;
+  std::string partner;  // bcrl: the frozen partner's checkpoint
 };
 
 std::string ReadAll(const std::string& path) {
@@ -57,6 +59,7 @@ int RunTrainSp(const TrainArgs& a) {
   training::TrainConfig cfg;
   std::string layout = a.layout;
   uint64_t seed = a.seed;
+  std::string partner = a.partner;
   if (a.resume) {
     if (!fs::exists(run / "run.json")) throw InputError("--resume: " + run.string() + " has no run.json");
     nlohmann::json r = nlohmann::json::parse(ReadAll((run / "run.json").string()), nullptr, false);
@@ -64,17 +67,22 @@ int RunTrainSp(const TrainArgs& a) {
     cfg = training::ParseTrainConfig(r["config"].dump(), (run / "run.json").string());
     layout = r["layout"].get<std::string>();
     seed = r["seed"].get<uint64_t>();
+    partner = r.value("partner", std::string());
   } else {
     if (fs::exists(run / "run.json"))
       throw InputError(run.string() + " already holds a run; use --resume or another --out");
     cfg = training::LoadTrainConfig(a.preset);
     fs::create_directories(ckpts);
-    nlohmann::json r = {{"command", "train sp"}, {"layout", layout}, {"seed", seed}, {"preset", a.preset},
-                        {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
+    std::shared_ptr<agents::ActorNetwork> check = partner.empty() ? nullptr : agents::LoadCheckpoint(partner);
+    nlohmann::json r = {{"command", partner.empty() ? "train sp" : "train bcrl"}, {"layout", layout}, {"seed", seed},
+                        {"preset", a.preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
+    if (!partner.empty()) r["partner"] = fs::absolute(partner).string();
     WriteAtomic(run / "run.json", r.dump(2) + "\n");
   }
   if (a.threads > 0) cfg.threads = a.threads;
-  training::SelfPlayTrainer trainer(cfg, layout, seed);
+  std::shared_ptr<agents::ActorNetwork> partner_net;
+  if (!partner.empty()) partner_net = agents::LoadCheckpoint(partner);
+  training::SelfPlayTrainer trainer(cfg, layout, seed, partner_net);
   // Resume from the newest complete checkpoint; metrics past it are dropped (they are redone).
   if (a.resume && fs::exists(ckpts / "latest")) {
     std::string name = ReadAll((ckpts / "latest").string());
@@ -129,6 +137,80 @@ int RunTrainSp(const TrainArgs& a) {
   return 0;
 }
 
+
+struct BcArgs {
+  std::string data;
+  std::string out;
+  std::string layout;
+  std::string dynamics = "any";
+  training::BcOptions options;
+};
+
+int RunTrainBc(const BcArgs& a) {
+  const fs::path run = a.out;
+  if (fs::exists(run / "run.json")) throw InputError(run.string() + " already holds a run; use another --out");
+  std::vector<training::HumanTrial> trials = training::ReadHumanData(a.data, training::ImportOptions{});
+  if (a.dynamics != "any" && a.dynamics != "old" && a.dynamics != "new")
+    throw InputError("--dynamics must be any, old or new");
+  {
+    std::vector<training::HumanTrial> keep;
+    for (auto& t : trials)
+      if ((a.layout.empty() || t.layout == a.layout) &&
+          (a.dynamics == "any" || t.old_dynamics == (a.dynamics == "old")))
+        keep.push_back(std::move(t));
+    trials = std::move(keep);
+  }
+  if (trials.empty()) throw InputError(a.data + ": no games match --layout / --dynamics");
+  for (const auto& t : trials)
+    if (t.layout != trials[0].layout || t.old_dynamics != trials[0].old_dynamics)
+      throw InputError(a.data + ": games on several layouts or dynamics; pick one with --layout and --dynamics");
+  const overcooked::Layout L =
+      overcooked::Layout::Load(trials[0].layout, overcooked::LayoutOptions{trials[0].old_dynamics});
+  training::BcSamples samples = training::BuildBcSamples(trials, a.options.steps, a.options.drop_idle);
+  const training::BcOptions& o = a.options;
+  fs::create_directories(run / "checkpoints");
+  nlohmann::json r = {{"command", "train bc"}, {"data", a.data},       {"layout", L.name()},
+                      {"old_dynamics", trials[0].old_dynamics}, {"trials", trials.size()},
+                      {"samples", samples.size()}, {"steps", o.steps}, {"epochs", o.epochs},
+                      {"batch", o.batch},         {"lr", o.lr},         {"adam_eps", o.adam_eps},
+                      {"val_fraction", o.val_fraction}, {"drop_idle", o.drop_idle}, {"hidden", o.hidden}, {"seed", o.seed}};
+  WriteAtomic(run / "run.json", r.dump(2) + "\n");
+  std::ofstream metrics(run / "metrics.jsonl", std::ios::trunc);
+  training::BcResult res = training::TrainBc(samples, L, trials[0].old_dynamics, o, [&](const training::BcEpoch& e) {
+    metrics << e.Json() << "\n";
+    metrics.flush();
+    if (e.epoch % 10 == 0 || e.epoch == o.epochs)
+      std::fprintf(stderr, "epoch %d/%d  train loss %.3f acc %.3f  val loss %.3f acc %.3f\n", e.epoch, o.epochs,
+                   e.train_loss, e.train_accuracy, e.val_loss, e.val_accuracy);
+  });
+  nlohmann::json result = {{"train_samples", res.train_samples},
+                           {"val_samples", res.val_samples},
+                           {"majority_action", overcooked::kActionNames[res.majority_action]},
+                           {"majority_val_accuracy", res.majority_val_accuracy},
+                           {"best", nlohmann::json::parse(res.best.Json())},
+                           {"last", nlohmann::json::parse(res.last.Json())}};
+  auto save = [&](agents::ActorNetwork& actor, const std::string& name) {
+    agents::CheckpointConfig c = actor.config();
+    const fs::path dir = run / "checkpoints" / name, tmp = run / "checkpoints" / (name + ".tmp");
+    fs::remove_all(tmp);
+    agents::ActorNetwork copy([&] {
+      c.metrics_json = result.dump();
+      c.steps = static_cast<int64_t>(res.train_samples);
+      return c;
+    }());
+    copy.module().LoadState(actor.module().State());
+    agents::SaveCheckpoint(tmp.string(), copy);
+    fs::remove_all(dir);
+    fs::rename(tmp, dir);
+  };
+  save(*res.best_actor, "best");
+  save(*res.last_actor, "final");
+  result["checkpoint"] = (run / "checkpoints" / "best").string();
+  WriteAtomic(run / "result.json", result.dump(2) + "\n");
+  std::printf("%s\n", result.dump().c_str());
+  return 0;
+}
+
 }  // namespace
 
 Runner RegisterTrain(CLI::App& app) {
@@ -146,7 +228,41 @@ Runner RegisterTrain(CLI::App& app) {
   sp->add_option("--iterations", args->iterations, "stop after this many more iterations (default: the preset's env_steps)")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   sp->add_option("--threads", args->threads, "threads (default: the preset's)")->check(CLI::Range(1, 256));
-  return [args] { return RunTrainSp(*args); };
+  auto bcrl_args = std::make_shared<TrainArgs>();
+  CLI::App* rl = sub->add_subcommand(
+      "bcrl", "BC+RL: a cooperator trained with MAPPO against a frozen partner (e.g. a BC checkpoint), "
+              "learner seat drawn per episode");
+  rl->add_option("--layout", bcrl_args->layout, "layout (bundled name)")->capture_default_str();
+  rl->add_option("--partner", bcrl_args->partner, "the frozen partner's checkpoint directory")->required();
+  rl->add_option("--preset", bcrl_args->preset, "preset name (fast, paper) or JSON file")->capture_default_str();
+  rl->add_option("--seed", bcrl_args->seed, "run seed")->capture_default_str();
+  rl->add_option("--out", bcrl_args->out, "run directory, e.g. runs/bcrl_cc")->required();
+  rl->add_flag("--resume", bcrl_args->resume, "continue the run in --out from its newest checkpoint");
+  rl->add_option("--iterations", bcrl_args->iterations, "stop after this many more iterations")
+      ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
+  rl->add_option("--threads", bcrl_args->threads, "threads (default: the preset's)")->check(CLI::Range(1, 256));
+  auto bc = std::make_shared<BcArgs>();
+  CLI::App* b = sub->add_subcommand(
+      "bc", "Behaviour cloning on human games: MLP on the 96 features, best validation accuracy kept");
+  b->add_option("--data", bc->data, "dataset from `goat import-human-data` (or a data/human .jsonl)")
+      ->required()->check(CLI::ExistingFile);
+  b->add_option("--out", bc->out, "run directory, e.g. runs/bc_cc")->required();
+  b->add_option("--layout", bc->layout, "use only the games on this layout");
+  b->add_option("--dynamics", bc->dynamics, "use only the games with these dynamics: any, old, new")
+      ->capture_default_str();
+  b->add_option("--steps", bc->options.steps, "steps of each game: all, first-half (bc_train), second-half (bc_test)")
+      ->capture_default_str();
+  b->add_option("--epochs", bc->options.epochs, "epochs")->capture_default_str()->check(CLI::Range(1, 100000));
+  b->add_option("--batch", bc->options.batch, "minibatch size")->capture_default_str()->check(CLI::Range(1, 1 << 20));
+  b->add_option("--lr", bc->options.lr, "Adam learning rate")->capture_default_str()->check(CLI::PositiveNumber);
+  b->add_option("--val-fraction", bc->options.val_fraction, "validation share of the samples")
+      ->capture_default_str()->check(CLI::Range(0.01, 0.9));
+  b->add_flag("--drop-idle", bc->options.drop_idle, "leave out steps where both players stay");
+  b->add_option("--seed", bc->options.seed, "split, shuffle and initialisation seed")->capture_default_str();
+  return [args, bcrl_args, bc, b, rl] {
+    if (b->parsed()) return RunTrainBc(*bc);
+    return RunTrainSp(rl->parsed() ? *bcrl_args : *args);
+  };
 }
 
 }  // namespace goat::cli

@@ -13,6 +13,7 @@ Runner RegisterSimulate(CLI::App& app);
 Runner RegisterLayouts(CLI::App& app);
 Runner RegisterBench(CLI::App& app);
 Runner RegisterEval(CLI::App& app);
+Runner RegisterImportHumanData(CLI::App& app);
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);

@@ -365,4 +365,26 @@ void AppendEventsJson(std::string& out, const StepResult& r, int num_players) {
   out += '}';
 }
 
+std::string RecordedStateDiff(const State& got, const State& want) {
+  auto same = [](const Object& a, const Object& b) {
+    return a.kind == b.kind &&
+           (a.kind == ObjKind::kNone ||
+            (a.x == b.x && a.y == b.y && a.num_ingredients == b.num_ingredients &&
+             a.tomato_bits == b.tomato_bits && a.cooking_tick == b.cooking_tick));
+  };
+  if (got.num_players != want.num_players) return "player count";
+  for (int i = 0; i < got.num_players; ++i) {
+    const Player &p = got.players[i], &q = want.players[i];
+    if (p.x != q.x || p.y != q.y || p.dir != q.dir || !same(p.held, q.held))
+      return "player " + std::to_string(i);
+  }
+  if (got.num_objects != want.num_objects) return "object count";
+  for (int i = 0; i < got.num_objects; ++i) {
+    const int j = want.FindObject(got.objects[i].pos());
+    if (j < 0 || !same(got.objects[i], want.objects[j]))
+      return "object at [" + std::to_string(got.objects[i].x) + ", " + std::to_string(got.objects[i].y) + "]";
+  }
+  return "";
+}
+
 }  // namespace goat::overcooked

@@ -25,6 +25,10 @@ void AppendStateJson(std::string& out, const Layout& layout, const State& s, Sta
 std::string StateToJson(const Layout& layout, const State& s,
                         StateFormat format = StateFormat::kPackage);
 
+// Compares what recordings pin down (reference-data §5): players and objects, objects as a set
+// keyed by position; timestep and orders are left out. "" when equal, else what differs.
+std::string RecordedStateDiff(const State& got, const State& want);
+
 // {"onion_pickup": [1], ...}: only the events that fired, canonical order, ascending players.
 void AppendEventsJson(std::string& out, const StepResult& r, int num_players);
 

@@ -5,5 +5,7 @@ goat_add_library(goat_training
     config.cc
     self_play.cc
     cmg.cc
-  DEPS goat_agents nlohmann_json::nlohmann_json)
+    human_data.cc
+    bc.cc
+  DEPS goat_agents nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_compile_definitions(goat_training PRIVATE GOAT_PRESET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/presets")

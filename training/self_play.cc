@@ -46,11 +46,17 @@ std::string IterationStats::Json() const {
 }
 
 SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& layout,
-                                 uint64_t seed)
+                                 uint64_t seed, std::shared_ptr<agents::ActorNetwork> partner)
     : config_(config),
       layout_(ov::Layout::Load(layout, ov::LayoutOptions{config.old_dynamics})),
-      seed_(seed) {
+      seed_(seed),
+      partner_(std::move(partner)) {
   if (layout_.num_players() != 2) throw InputError("self-play needs a two-player layout");
+  if (partner_) {
+    const agents::CheckpointConfig& pc = partner_->config();
+    if (pc.layout != layout_.name() || pc.width != layout_.width() || pc.height != layout_.height())
+      throw InputError("the partner checkpoint is for layout " + pc.layout + ", not " + layout_.name());
+  }
   agents::CheckpointConfig ac;
   ac.type = config.recurrent ? "recurrent" : "feedforward";
   ac.width = layout_.width();
@@ -60,7 +66,7 @@ SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& l
   ac.layout = layout_.name();
   ac.old_dynamics = config.old_dynamics;
   ac.horizon = config.episode_length;
-  ac.algorithm = "sp";
+  ac.algorithm = partner_ ? "bcrl" : "sp";
   ac.seed = static_cast<int64_t>(seed);
   actor_ = std::make_unique<agents::ActorNetwork>(ac);
   agents::NetConfig cc{layout_.width(), layout_.height(), 2 * ov::kLosslessChannels, config.hidden,
@@ -80,7 +86,7 @@ SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& l
   critic_opt_ = std::make_unique<nn::Adam>(critic_->Parameters(), ao);
   pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
   T_ = config.episode_length;
-  N_ = 2 * config.envs;
+  N_ = partner_ ? config.envs : 2 * config.envs;
 }
 
 void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
@@ -103,11 +109,25 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
   std::vector<ov::Env> envs;
   envs.reserve(E);
   for (int e = 0; e < E; ++e) envs.emplace_back(layout_, T);
+  learner_seat_.assign(E, 0);
+  if (partner_)
+    for (int e = 0; e < E; ++e) learner_seat_[e] = static_cast<int>(rng.Below(2));
+  // The partner's observations and recurrent state (lossless for CNN partners, the 96 features
+  // for an MLP partner), one row per environment.
+  const bool partner_mlp = partner_ && partner_->mlp();
+  const int F = ov::FeaturizeSize(2);
+  nn::Tensor p_obs, p_h, p_logits, p_logp;
+  std::vector<int> partner_action(E, 4);
+  if (partner_) {
+    if (partner_mlp) p_obs.Resize({E, F});
+    else p_obs.Resize({E, W, H, static_cast<int>(cell26)});
+    p_h.Resize({E, partner_->config().hidden});
+  }
+  std::vector<std::vector<float>> feat_scratch(pool_->num_threads(), std::vector<float>(2 * static_cast<size_t>(F)));
   nn::Tensor h_a({N, hidden}), h_c({N, hidden}), obs_t, cobs_t, logits, logp_t, v_t;
   const double f = std::max(0.0, 1.0 - static_cast<double>(env_steps_) / config_.shaping_horizon);
   st.shaping_factor = f;
   double sparse_total = 0, shaped_total = 0, deliveries = 0;
-  std::vector<float> both(2 * one);
   std::vector<float> masks(N, 0);
   double inference = 0;
   const int threads = pool_->num_threads();
@@ -121,13 +141,25 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
       for (int e = k; e < E; e += threads) {
         ov::EncodeLosslessBoth(layout_, envs[e].state(), T, buf.data());
         for (int s = 0; s < 2; ++s) {
+          if (partner_ && s != learner_seat_[e]) continue;
+          const int n = partner_ ? e : 2 * e + s;
           const float* own = buf.data() + s * one;
           const float* other = buf.data() + (1 - s) * one;
-          std::copy(own, own + one, o + (2 * e + s) * one);
-          float* c = co + (2 * e + s) * 2 * one;
+          std::copy(own, own + one, o + n * one);
+          float* c = co + n * 2 * one;
           for (size_t cell = 0; cell < one / cell26; ++cell) {
             std::copy(own + cell * cell26, own + (cell + 1) * cell26, c + cell * 2 * cell26);
             std::copy(other + cell * cell26, other + (cell + 1) * cell26, c + cell * 2 * cell26 + cell26);
+          }
+        }
+        if (partner_) {
+          const int ps = 1 - learner_seat_[e];
+          if (partner_mlp) {
+            std::vector<float>& fb = feat_scratch[k];
+            ov::Featurize(layout_, envs[e].state(), ov::FeatureMode::kDefault, fb.data());
+            std::copy(fb.begin() + ps * F, fb.begin() + (ps + 1) * F, p_obs.data() + static_cast<size_t>(e) * F);
+          } else {
+            std::copy(buf.data() + ps * one, buf.data() + (ps + 1) * one, p_obs.data() + e * one);
           }
         }
       }
@@ -146,6 +178,12 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
       if (k == 0) actor_->recurrent()->Step(obs_t, h_a, masks.data(), logits);
       else critic_->Step(cobs_t, h_c, masks.data(), v_t);
     });
+    if (partner_) {
+      if (partner_mlp) p_logits = partner_->mlp()->Forward(p_obs);
+      else partner_->recurrent()->Step(p_obs, p_h, masks.data(), p_logits);
+      nn::MaskedLogSoftmax(p_logits, nullptr, p_logp);
+      for (int e = 0; e < E; ++e) partner_action[e] = nn::SampleCategorical(p_logp.data() + e * 6, 6, rng);
+    }
     inference += Since(ti);
     nn::MaskedLogSoftmax(logits, nullptr, logp_t);
     for (int n = 0; n < N; ++n) {
@@ -157,24 +195,34 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
     }
     pool_->ParallelFor(threads, [&](int k) {
       for (int e = k; e < E; e += threads) {
-        const size_t i = static_cast<size_t>(t) * N + 2 * e;
-        const uint8_t joint[2] = {static_cast<uint8_t>(actions_[i]), static_cast<uint8_t>(actions_[i + 1])};
+        const size_t i = static_cast<size_t>(t) * N + (partner_ ? e : 2 * e);
+        uint8_t joint[2];
+        if (partner_) {
+          joint[learner_seat_[e]] = static_cast<uint8_t>(actions_[i]);
+          joint[1 - learner_seat_[e]] = static_cast<uint8_t>(partner_action[e]);
+        } else {
+          joint[0] = static_cast<uint8_t>(actions_[i]);
+          joint[1] = static_cast<uint8_t>(actions_[i + 1]);
+        }
         const ov::StepResult& r = envs[e].Step(joint);
         const double team = r.sparse[0] + r.sparse[1];
         for (int s = 0; s < 2; ++s) {
+          if (partner_ && s != learner_seat_[e]) continue;
           double bonus = 0;
           if (config_.placement_bonus > 0 &&
               (r.events[s] & ((1u << ov::kPottingOnion) | (1u << ov::kPottingTomato))))
             bonus = config_.placement_bonus;
-          rewards_[i + s] = static_cast<float>(team + f * r.shaped[s] + bonus);
+          const size_t j = partner_ ? i : i + s;
+          rewards_[j] = static_cast<float>(team + f * r.shaped[s] + bonus);
+          if (t == T - 1) next_mask_[j] = 0;
         }
-        if (t == T - 1) next_mask_[i] = next_mask_[i + 1] = 0;
       }
     });
   }
   for (int e = 0; e < E; ++e) {
     sparse_total += envs[e].total_sparse();
-    shaped_total += envs[e].shaped_by_agent()[0] + envs[e].shaped_by_agent()[1];
+    shaped_total += partner_ ? 2 * envs[e].shaped_by_agent()[learner_seat_[e]]
+                             : envs[e].shaped_by_agent()[0] + envs[e].shaped_by_agent()[1];
     deliveries += envs[e].total_sparse() / 20.0;
   }
   st.sparse_return = sparse_total / E;

@@ -33,9 +33,13 @@ struct IterationStats {
   std::string Json() const;
 };
 
+// With a partner (BC+RL, algorithms §2.3), the learner plays one seat of every environment
+// (drawn at random per episode) and the frozen partner the other; only the learner's samples
+// are trained on.
 class SelfPlayTrainer {
  public:
-  SelfPlayTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed);
+  SelfPlayTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed,
+                  std::shared_ptr<agents::ActorNetwork> partner = nullptr);
   IterationStats Iterate();
   int64_t iteration() const { return iteration_; }
   int64_t env_steps() const { return env_steps_; }
@@ -60,12 +64,14 @@ class SelfPlayTrainer {
   std::unique_ptr<nn::Adam> actor_opt_, critic_opt_;
   ValueNorm value_norm_;
   std::unique_ptr<ThreadPool> pool_;
+  std::shared_ptr<agents::ActorNetwork> partner_;
   int64_t iteration_ = 0;
   int64_t env_steps_ = 0;
-  // Iteration buffers, time-major [T, N] with N = 2E (seat s of env e is n = 2e + s).
+  // Iteration buffers, time-major [T, N]: self-play N = 2E (seat s of env e is n = 2e + s);
+  // with a partner N = E (env e's learner seat is learner_seat_[e]).
   int T_ = 0, N_ = 0;
   nn::Tensor obs_, cobs_;              // [T·N, W, H, 26], [T·N, W, H, 52]
-  std::vector<int> actions_;
+  std::vector<int> actions_, learner_seat_;
   std::vector<float> logp_, values_, rewards_, next_mask_, adv_, returns_, start_mask_;
   std::vector<nn::Tensor> h_actor_, h_critic_;  // hidden state at each chunk start [N, hidden]
 };

@@ -16,28 +16,7 @@ namespace {
 using namespace goat::overcooked;
 using nlohmann::json;
 
-// Equality of what the recordings pin down: players, and objects as a set keyed by position.
-std::string Diff(const State& got, const State& want) {
-  auto same = [](const Object& a, const Object& b) {
-    return a.kind == b.kind &&
-           (a.kind == ObjKind::kNone ||
-            (a.x == b.x && a.y == b.y && a.num_ingredients == b.num_ingredients &&
-             a.tomato_bits == b.tomato_bits && a.cooking_tick == b.cooking_tick));
-  };
-  for (int i = 0; i < got.num_players; ++i) {
-    const Player &p = got.players[i], &q = want.players[i];
-    if (p.x != q.x || p.y != q.y || p.dir != q.dir || !same(p.held, q.held))
-      return "player " + std::to_string(i);
-  }
-  if (got.num_objects != want.num_objects) return "object count";
-  for (int i = 0; i < got.num_objects; ++i) {
-    int j = want.FindObject(got.objects[i].pos());
-    if (j < 0 || !same(got.objects[i], want.objects[j]))
-      return "object at [" + std::to_string(got.objects[i].x) + ", " +
-             std::to_string(got.objects[i].y) + "]";
-  }
-  return "";
-}
+std::string Diff(const State& got, const State& want) { return RecordedStateDiff(got, want); }
 
 class HumanDataTest : public ::testing::TestWithParam<std::string> {};
 
