@@ -52,6 +52,15 @@ int ActionFromValue(const Value& v, const std::string& where) {
 
 std::string Scalar(const json& j) { return j.is_string() ? j.get<std::string>() : j.dump(); }
 
+// A state cell, with errors prefixed by where it came from.
+ov::State ReadState(const ov::Layout& L, const Value& v, const std::string& where) {
+  try {
+    return ov::StateFromValue(L, v);
+  } catch (const InputError& e) {
+    throw InputError(where + ": " + e.what());
+  }
+}
+
 ov::Layout LoadLayout(const std::string& name, bool old_dynamics) {
   return ov::Layout::Load(name, ov::LayoutOptions{old_dynamics});
 }
@@ -109,7 +118,7 @@ std::vector<HumanTrial> ReadJsonl(const std::string& path, const std::string& te
     const ov::Layout L = LoadLayout(t.layout, file_old.value_or(true));
     for (size_t k = 0; k < n; ++k) {
       const std::string w = where + ": states[" + std::to_string(k) + "]";
-      t.states.push_back(ov::StateFromValue(L, ParseLiteral(g["states"][k].dump(), Syntax::kJson, w)));
+      t.states.push_back(ReadState(L, ParseLiteral(g["states"][k].dump(), Syntax::kJson, w), w));
       const Value ja = ParseLiteral(g["joint_actions"][k].dump(), Syntax::kJson, w);
       if (!ja.is_list() || ja.as_list().size() != 2)
         throw InputError(where + ": joint_actions[" + std::to_string(k) + "] is not a pair");
@@ -170,7 +179,7 @@ std::vector<HumanTrial> ReadCsv(const std::string& path, const std::string& text
     const ov::Layout L = LoadLayout(t.layout, o.dynamics != Dynamics::kNew);
     for (size_t i : idx) {
       const std::string where = path + ": record " + std::to_string(i + 1);
-      t.states.push_back(ov::StateFromValue(L, ParseCell(cell(rows[i], "state"), where + " state")));
+      t.states.push_back(ReadState(L, ParseCell(cell(rows[i], "state"), where + " state"), where + " state"));
       t.actions.push_back(ParseJointAction(cell(rows[i], "joint_action"), where + " joint_action"));
       const std::string r = cell(rows[i], "reward");
       t.recorded_rewards.push_back(r.empty() ? 0.0 : std::atof(r.c_str()));
