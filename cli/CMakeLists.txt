@@ -13,5 +13,6 @@ goat_add_executable(goat_cli
     cmd_bench_server.cc
     cmd_train.cc
     cmd_human.cc
+    cmd_plot.cc
   DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_render goat_training CLI11::CLI11)
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -1,5 +1,9 @@
 // goat eval and goat agents: headless evaluation and the agent registry.
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -7,6 +11,7 @@
 #include "agents/eval.h"
 #include "cli/commands.h"
 #include "server/net/bot.h"
+#include "server/render/plot.h"
 #include "game/check.h"
 #include "game/literal.h"
 
@@ -16,17 +21,116 @@ namespace {
 
 struct EvalArgs {
   std::string layout;
-  std::vector<std::string> agents;
-  bool old_dynamics = false;
+  std::vector<std::string> agents, partners;
+  bool old_dynamics = false, new_dynamics = false;
   agents::EvalOptions options;
   bool json = false;
+  std::string out, heatmap;
 };
 
+// A checkpoint directory's old_dynamics, if the spec is one.
+std::optional<bool> CheckpointOldDynamics(const std::string& spec) {
+  namespace fs = std::filesystem;
+  const fs::path cfg = fs::path(spec) / "config.json";
+  if (!fs::is_regular_file(cfg)) return std::nullopt;
+  nlohmann::json j = nlohmann::json::parse(std::ifstream(cfg), nullptr, false);
+  if (j.is_discarded() || !j.contains("old_dynamics") || !j["old_dynamics"].is_boolean()) return std::nullopt;
+  return j["old_dynamics"].get<bool>();
+}
+
+// Dynamics: --old-dynamics / --new-dynamics, else the checkpoints' own (they must agree), else new.
+bool ResolveOldDynamics(const EvalArgs& a) {
+  if (a.old_dynamics && a.new_dynamics) throw InputError("--old-dynamics and --new-dynamics exclude each other");
+  if (a.old_dynamics || a.new_dynamics) return a.old_dynamics;
+  std::optional<bool> seen;
+  std::vector<std::string> all = a.agents;
+  all.insert(all.end(), a.partners.begin(), a.partners.end());
+  for (const std::string& spec : all) {
+    std::optional<bool> d = CheckpointOldDynamics(spec);
+    if (!d) continue;
+    if (seen && *seen != *d)
+      throw InputError("the checkpoints were trained with different dynamics; pass --old-dynamics or --new-dynamics");
+    seen = d;
+  }
+  return seen.value_or(false);
+}
+
+// "runs/sp_cc/checkpoints/it_000150" → "sp_cc/it_000150"; registry names stay as they are.
+std::string ShortName(const std::string& spec) {
+  namespace fs = std::filesystem;
+  fs::path p(spec);
+  while (!p.empty() && p.filename().empty()) p = p.parent_path();
+  if (!fs::is_directory(p)) return spec;
+  std::string name = p.filename().string();
+  fs::path up = p.parent_path();
+  if (up.filename() == "checkpoints") up = up.parent_path();
+  return up.filename().empty() ? name : up.filename().string() + "/" + name;
+}
+
+nlohmann::json StatJson(const agents::Summary& s) { return {{"mean", s.mean}, {"stderr", s.stderr_}, {"n", s.n}}; }
+
+// Agents × partners, both seat orders per cell.
+int RunEvalMatrix(const EvalArgs& a, const overcooked::Layout& layout) {
+  const std::vector<std::string>& partners = a.partners.empty() ? a.agents : a.partners;
+  nlohmann::json matrix = nlohmann::json::array();
+  std::vector<std::vector<double>> mean(a.agents.size()), se(a.agents.size());
+  std::vector<std::string> rows, cols;
+  for (const auto& x : a.agents) rows.push_back(ShortName(x));
+  for (const auto& x : partners) cols.push_back(ShortName(x));
+  if (!a.json)
+    std::printf("%s (%s dynamics), horizon %d, %d episodes per seat order, seed %llu; rows agent, columns partner\n",
+                layout.name().c_str(), layout.old_dynamics() ? "old" : "new", a.options.horizon, a.options.episodes,
+                static_cast<unsigned long long>(a.options.seed));
+  for (size_t i = 0; i < a.agents.size(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    if (!a.json) std::printf("  %-28s", rows[i].c_str());
+    for (size_t j = 0; j < partners.size(); ++j) {
+      agents::EvalResult r = agents::Evaluate(layout, a.agents[i], partners[j], a.options);
+      std::vector<double> all;
+      nlohmann::json seats = nlohmann::json::array();
+      for (const auto& o : r.orders) {
+        all.insert(all.end(), o.returns.begin(), o.returns.end());
+        seats.push_back({{"seat0", o.seat0}, {"seat1", o.seat1}, {"sparse_return", StatJson(agents::Summarize(o.returns))}});
+      }
+      const agents::Summary s = agents::Summarize(all);
+      mean[i].push_back(s.mean);
+      se[i].push_back(s.stderr_);
+      row.push_back({{"agent", a.agents[i]}, {"partner", partners[j]}, {"sparse_return", StatJson(s)}, {"orders", seats}});
+      if (!a.json) {
+        std::printf("  %7.1f ± %5.1f", s.mean, s.stderr_);
+        std::fflush(stdout);
+      }
+    }
+    if (!a.json) std::printf("\n");
+    matrix.push_back(std::move(row));
+  }
+  if (!a.json) {
+    std::printf("  partners:");
+    for (const auto& c : cols) std::printf(" %s", c.c_str());
+    std::printf("\n");
+  }
+  nlohmann::json j = {{"layout", layout.name()},         {"old_dynamics", layout.old_dynamics()},
+                      {"horizon", a.options.horizon},    {"seed", a.options.seed},
+                      {"episodes_per_order", a.options.episodes}, {"agents", a.agents},
+                      {"partners", partners},            {"matrix", matrix}};
+  if (a.json) std::printf("%s\n", j.dump().c_str());
+  if (!a.out.empty()) {
+    std::ofstream f(a.out, std::ios::trunc);
+    f << j.dump(2) << "\n";
+    if (!f) throw InputError("cannot write " + a.out);
+  }
+  if (!a.heatmap.empty())
+    render::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
+  return 0;
+}
+
 int RunEval(EvalArgs& a) {
-  if (a.agents.size() != 2) throw InputError("--agents takes exactly two agent names");
+  if (a.agents.empty()) throw InputError("--agents: at least one agent");
   overcooked::LayoutOptions lo;
-  if (a.old_dynamics) lo.old_dynamics = true;
+  lo.old_dynamics = ResolveOldDynamics(a);
   overcooked::Layout layout = overcooked::Layout::Load(a.layout, lo);
+  if (a.agents.size() != 2 || !a.partners.empty() || !a.out.empty() || !a.heatmap.empty())
+    return RunEvalMatrix(a, layout);
   agents::EvalResult r = agents::Evaluate(layout, a.agents[0], a.agents[1], a.options);
   std::vector<double> all_ret, all_del;
   for (const auto& o : r.orders) {
@@ -82,18 +186,23 @@ int RunEval(EvalArgs& a) {
 
 Runner RegisterEval(CLI::App& app) {
   auto args = std::make_shared<EvalArgs>();
-  CLI::App* sub =
-      app.add_subcommand("eval", "Play two agents against each other headless (both seat orders)");
+  CLI::App* sub = app.add_subcommand(
+      "eval", "Play agents against partners headless (both seat orders): two agents give one pair; more, "
+              "--partners, --out or --heatmap give the agent × partner matrix");
   sub->add_option("--layout", args->layout, "layout name or path")->required();
-  sub->add_option("--agents", args->agents, "two agent specs (see `goat agents list`)")
+  sub->add_option("--agents", args->agents, "agent specs: registry names or checkpoint directories")
       ->required()
-      ->expected(2);
+      ->expected(1, 1000);
+  sub->add_option("--partners", args->partners, "partner specs (default: the agents themselves)")->expected(1, 1000);
+  sub->add_option("--out", args->out, "write the matrix as JSON to this file");
+  sub->add_option("--heatmap", args->heatmap, "write the matrix as a PNG heat map");
   sub->add_option("--episodes", args->options.episodes, "episodes per seat order")
       ->capture_default_str();
   sub->add_option("--horizon", args->options.horizon, "steps per episode")->capture_default_str();
   sub->add_option("--seed", args->options.seed, "run seed")->capture_default_str();
   sub->add_option("--threads", args->options.threads, "worker threads")->capture_default_str();
-  sub->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules");
+  sub->add_flag("--old-dynamics", args->old_dynamics, "old cooking rules (default: the checkpoints', else new)");
+  sub->add_flag("--new-dynamics", args->new_dynamics, "new cooking rules even for old-dynamics checkpoints");
   sub->add_flag("--json", args->json, "one JSON object on stdout");
   return [args] { return RunEval(*args); };
 }

@@ -14,6 +14,7 @@ Runner RegisterLayouts(CLI::App& app);
 Runner RegisterBench(CLI::App& app);
 Runner RegisterEval(CLI::App& app);
 Runner RegisterImportHumanData(CLI::App& app);
+Runner RegisterPlot(CLI::App& app);
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);

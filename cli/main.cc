@@ -36,6 +36,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterRender);
   add(goat::cli::RegisterTrain);
   add(goat::cli::RegisterImportHumanData);
+  add(goat::cli::RegisterPlot);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

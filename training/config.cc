@@ -85,6 +85,8 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.recurrent = boolean(k, v);
     } else if (k == "ppo_epochs") {
       c.ppo_epochs = static_cast<int>(integer(k, v, 1, 1000));
+    } else if (k == "minibatches") {
+      c.minibatches = static_cast<int>(integer(k, v, 1, 1000));
     } else if (k == "chunk_length") {
       c.chunk_length = static_cast<int>(integer(k, v, 1, 100000));
     } else if (k == "lr_actor") {
@@ -162,6 +164,7 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"hidden", c.hidden},
             {"recurrent", c.recurrent},
             {"ppo_epochs", c.ppo_epochs},
+            {"minibatches", c.minibatches},
             {"chunk_length", c.chunk_length},
             {"lr_actor", c.lr_actor},
             {"lr_critic", c.lr_critic},

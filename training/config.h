@@ -24,6 +24,7 @@ struct TrainConfig {
   bool recurrent = true;
   // PPO.
   int ppo_epochs = 15;
+  int minibatches = 1;          // Adam steps per epoch (MAPPO num_mini_batch; the paper: 1)
   int chunk_length = 10;
   double lr_actor = 5e-4, lr_critic = 5e-4;
   double adam_eps = 1e-5, weight_decay = 0;

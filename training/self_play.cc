@@ -232,7 +232,7 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
   env_steps_ += static_cast<int64_t>(E) * T;
 }
 
-void SelfPlayTrainer::Update(IterationStats& st) {
+void SelfPlayTrainer::Update(Rng& rng, IterationStats& st) {
   const int T = T_, N = N_;
   const size_t total = static_cast<size_t>(T) * N;
   // GAE on de-normalised values; the terminal value is masked out.
@@ -245,65 +245,85 @@ void SelfPlayTrainer::Update(IterationStats& st) {
              static_cast<float>(config_.gamma), static_cast<float>(config_.gae_lambda), adv_.data(),
              returns_.data());
   StandardizeAdvantages(adv_);
-  // Feed-forward nets use the same time slices as minibatch pieces (bounded memory); the
-  // gradient is accumulated over all of them, so it is still one step on the whole batch.
+  // The batch is cut into 10-step time slices ("chunks": recurrent chunks, or plain pieces for
+  // feed-forward nets); a minibatch is a set of chunks (all of them when minibatches = 1, else a
+  // random partition per epoch) and gets one Adam step, its gradient accumulated chunk by chunk.
   const int L = config_.chunk_length;
   const int chunks = T / L;
+  const int M = std::min(config_.minibatches, chunks);
   const double scale_all = 1.0 / static_cast<double>(chunks);
   nn::Tensor chunk_obs, d_out;
-  std::vector<float> target(total), d_v;
+  std::vector<float> target(total), d_v, group_returns;
   auto actor_params = actor_->module().Parameters();
   auto critic_params = critic_->Parameters();
   agents::RecurrentNet& actor = *actor_->recurrent();
   double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0, agn = 0, cgn = 0;
   nn::Tensor h0_zero({N, config_.hidden});
+  std::vector<int> order(chunks);
+  for (int c = 0; c < chunks; ++c) order[c] = c;
   // The actor's and the critic's passes of an epoch are independent (separate networks,
   // buffers and optimisers), so they run on two threads; the numbers do not depend on the
   // thread count.
   nn::Tensor chunk_cobs, d_outc;
+  const int64_t rows = static_cast<int64_t>(L) * N;
   for (int epoch = 0; epoch < config_.ppo_epochs; ++epoch) {
-    if (config_.value_norm) value_norm_.Update(returns_.data(), total);  // every evaluation (§2.1.2)
-    for (size_t i = 0; i < total; ++i)
-      target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
+    if (M > 1)
+      for (int i = chunks - 1; i > 0; --i) std::swap(order[i], order[rng.Below(static_cast<uint32_t>(i + 1))]);
+    std::vector<std::vector<int>> groups(M);
+    for (int i = 0; i < chunks; ++i) groups[i * M / chunks].push_back(order[i]);
     pool_->ParallelFor(2, [&](int k) {
-      if (k == 0) {
-        actor_->module().ZeroGrad();
-        for (int c = 0; c < chunks; ++c) {
-          const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
-          SliceRows(obs_, first, rows, chunk_obs);
-          const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
-                                                        start_mask_.data() + first);
-          d_out.Resize({static_cast<int>(rows), 6});
-          PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
-                                         logp_.data() + first, adv_.data() + first,
-                                         static_cast<float>(config_.clip),
-                                         static_cast<float>(config_.entropy_coef), d_out.data());
-          for (int64_t j = 0; j < d_out.size(); ++j) d_out.data()[j] *= static_cast<float>(scale_all);
-          actor.BackwardSequence(d_out);
-          pl += s.policy_loss * scale_all;
-          ent += s.entropy * scale_all;
-          ratio += s.ratio * scale_all;
-          clipf += s.clip_fraction * scale_all;
+      for (const std::vector<int>& group : groups) {
+        const double scale = 1.0 / static_cast<double>(group.size());
+        if (k == 0) {
+          actor_->module().ZeroGrad();
+          for (int c : group) {
+            const int64_t first = static_cast<int64_t>(c) * rows;
+            SliceRows(obs_, first, rows, chunk_obs);
+            const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
+                                                          start_mask_.data() + first);
+            d_out.Resize({static_cast<int>(rows), 6});
+            PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
+                                           logp_.data() + first, adv_.data() + first,
+                                           static_cast<float>(config_.clip),
+                                           static_cast<float>(config_.entropy_coef), d_out.data());
+            for (int64_t j = 0; j < d_out.size(); ++j) d_out.data()[j] *= static_cast<float>(scale);
+            actor.BackwardSequence(d_out);
+            pl += s.policy_loss * scale_all;
+            ent += s.entropy * scale_all;
+            ratio += s.ratio * scale_all;
+            clipf += s.clip_fraction * scale_all;
+          }
+          agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm)) / M;
+          actor_opt_->Step();
+        } else {
+          // The value normaliser sees each minibatch's returns before its loss (§2.1.2).
+          if (config_.value_norm) {
+            group_returns.clear();
+            for (int c : group)
+              group_returns.insert(group_returns.end(), returns_.begin() + static_cast<int64_t>(c) * rows,
+                                   returns_.begin() + static_cast<int64_t>(c + 1) * rows);
+            value_norm_.Update(group_returns.data(), group_returns.size());
+          }
+          for (int c : group)
+            for (int64_t i = static_cast<int64_t>(c) * rows; i < static_cast<int64_t>(c + 1) * rows; ++i)
+              target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
+          critic_->ZeroGrad();
+          for (int c : group) {
+            const int64_t first = static_cast<int64_t>(c) * rows;
+            SliceRows(cobs_, first, rows, chunk_cobs);
+            const nn::Tensor& v = critic_->ForwardSequence(chunk_cobs, L, config_.recurrent ? h_critic_[c] : h0_zero,
+                                                           start_mask_.data() + first);
+            d_v.resize(static_cast<size_t>(rows));
+            vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
+                            static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
+                            d_v.data()) * scale_all;
+            d_outc.Resize({static_cast<int>(rows), 1});
+            for (int64_t j = 0; j < rows; ++j) d_outc.data()[j] = static_cast<float>(d_v[j] * scale);
+            critic_->BackwardSequence(d_outc);
+          }
+          cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm)) / M;
+          critic_opt_->Step();
         }
-        agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm));
-        actor_opt_->Step();
-      } else {
-        critic_->ZeroGrad();
-        for (int c = 0; c < chunks; ++c) {
-          const int64_t first = static_cast<int64_t>(c) * L * N, rows = static_cast<int64_t>(L) * N;
-          SliceRows(cobs_, first, rows, chunk_cobs);
-          const nn::Tensor& v = critic_->ForwardSequence(chunk_cobs, L, config_.recurrent ? h_critic_[c] : h0_zero,
-                                                         start_mask_.data() + first);
-          d_v.resize(static_cast<size_t>(rows));
-          vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
-                          static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
-                          d_v.data()) * scale_all;
-          d_outc.Resize({static_cast<int>(rows), 1});
-          for (int64_t j = 0; j < rows; ++j) d_outc.data()[j] = static_cast<float>(d_v[j] * scale_all);
-          critic_->BackwardSequence(d_outc);
-        }
-        cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm));
-        critic_opt_->Step();
       }
     });
   }
@@ -324,7 +344,8 @@ IterationStats SelfPlayTrainer::Iterate() {
   Rollout(rng, st);
   st.rollout_s = Since(t0);
   const auto t1 = Clock::now();
-  Update(st);
+  Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
+  Update(update_rng, st);
   st.update_s = Since(t1);
   ++iteration_;
   st.iteration = iteration_;

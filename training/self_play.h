@@ -54,7 +54,7 @@ class SelfPlayTrainer {
 
  private:
   void Rollout(Rng& rng, IterationStats& st);
-  void Update(IterationStats& st);
+  void Update(Rng& rng, IterationStats& st);
 
   TrainConfig config_;
   overcooked::Layout layout_;

@@ -1,0 +1,162 @@
+#include "server/render/plot.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "game/check.h"
+
+namespace goat::render {
+
+namespace {
+
+const int kFont = cv::FONT_HERSHEY_SIMPLEX;
+
+std::string Number(double v) {
+  char buf[32];
+  const double a = std::fabs(v);
+  if (a >= 1e6) std::snprintf(buf, sizeof buf, "%.2gM", v / 1e6);
+  else if (a >= 1e4) std::snprintf(buf, sizeof buf, "%.0fk", v / 1e3);
+  else if (a >= 100 || v == std::floor(v)) std::snprintf(buf, sizeof buf, "%.0f", v);
+  else std::snprintf(buf, sizeof buf, "%.3g", v);
+  return buf;
+}
+
+void Text(cv::Mat& img, const std::string& s, cv::Point p, double scale, const cv::Scalar& color, int thick = 1) {
+  cv::putText(img, s, p, kFont, scale, color, thick, cv::LINE_AA);
+}
+
+const cv::Scalar kColors[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214},
+                              {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127}};
+
+void DrawPanel(cv::Mat& img, const Panel& p) {
+  const int W = img.cols, H = img.rows, left = 62, right = 14, top = 30, bottom = 44;
+  img.setTo(cv::Scalar(255, 255, 255));
+  Text(img, p.title, {left, 20}, 0.55, {0, 0, 0}, 1);
+  double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
+  for (const Series& s : p.series)
+    for (size_t i = 0; i < s.x.size(); ++i) {
+      if (!std::isfinite(s.y[i])) continue;
+      x0 = std::min(x0, s.x[i]);
+      x1 = std::max(x1, s.x[i]);
+      y0 = std::min(y0, s.y[i]);
+      y1 = std::max(y1, s.y[i]);
+    }
+  const cv::Rect plot(left, top, W - left - right, H - top - bottom);
+  cv::rectangle(img, plot, cv::Scalar(0, 0, 0), 1);
+  if (!(x0 <= x1)) {
+    Text(img, "no data", {plot.x + plot.width / 2 - 30, plot.y + plot.height / 2}, 0.5, {0, 0, 0});
+    return;
+  }
+  if (x1 == x0) x1 = x0 + 1;
+  if (y1 == y0) {
+    y0 -= 1;
+    y1 += 1;
+  }
+  const double pad = 0.05 * (y1 - y0);
+  y0 -= pad;
+  y1 += pad;
+  auto px = [&](double x) { return plot.x + static_cast<int>(std::lround((x - x0) / (x1 - x0) * plot.width)); };
+  auto py = [&](double y) { return plot.y + plot.height - static_cast<int>(std::lround((y - y0) / (y1 - y0) * plot.height)); };
+  for (int k = 0; k <= 4; ++k) {
+    const double yv = y0 + (y1 - y0) * k / 4, xv = x0 + (x1 - x0) * k / 4;
+    cv::line(img, {plot.x, py(yv)}, {plot.x + plot.width, py(yv)}, cv::Scalar(225, 225, 225), 1);
+    Text(img, Number(yv), {4, py(yv) + 4}, 0.38, {60, 60, 60});
+    Text(img, Number(xv), {px(xv) - 14, plot.y + plot.height + 16}, 0.38, {60, 60, 60});
+  }
+  Text(img, p.x_label, {plot.x + plot.width / 2 - 30, H - 8}, 0.42, {0, 0, 0});
+  int legend_y = plot.y + 16;
+  for (size_t k = 0; k < p.series.size(); ++k) {
+    const Series& s = p.series[k];
+    const cv::Scalar c = kColors[k % 8];
+    std::vector<cv::Point> pts;
+    for (size_t i = 0; i < s.x.size(); ++i)
+      if (std::isfinite(s.y[i])) pts.emplace_back(px(s.x[i]), py(s.y[i]));
+    if (pts.size() == 1) cv::circle(img, pts[0], 3, c, cv::FILLED, cv::LINE_AA);
+    if (pts.size() > 1) cv::polylines(img, pts, false, c, 2, cv::LINE_AA);
+    if (p.series.size() > 1 || !s.name.empty()) {
+      cv::line(img, {plot.x + 8, legend_y - 4}, {plot.x + 28, legend_y - 4}, c, 2);
+      Text(img, s.name, {plot.x + 34, legend_y}, 0.4, {0, 0, 0});
+      legend_y += 16;
+    }
+  }
+}
+
+void Write(const std::string& path, const cv::Mat& img) {
+  bool ok = false;
+  try {
+    ok = cv::imwrite(path, img);
+  } catch (const cv::Exception&) {
+    ok = false;
+  }
+  if (!ok) throw InputError("cannot write " + path);
+}
+
+}  // namespace
+
+void WriteLineCharts(const std::string& path, const std::vector<Panel>& panels, int columns, int width,
+                     int height) {
+  if (panels.empty()) throw InputError("nothing to plot");
+  columns = std::max(1, std::min(columns, static_cast<int>(panels.size())));
+  const int rows = (static_cast<int>(panels.size()) + columns - 1) / columns;
+  cv::Mat img(rows * height, columns * width, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t k = 0; k < panels.size(); ++k) {
+    cv::Mat cell = img(cv::Rect(static_cast<int>(k % columns) * width, static_cast<int>(k / columns) * height, width, height));
+    DrawPanel(cell, panels[k]);
+  }
+  Write(path, img);
+}
+
+void WriteHeatmap(const std::string& path, const std::string& title, const std::vector<std::string>& row_names,
+                  const std::vector<std::string>& col_names, const std::vector<std::vector<double>>& mean,
+                  const std::vector<std::vector<double>>& se) {
+  const int R = static_cast<int>(row_names.size()), C = static_cast<int>(col_names.size());
+  if (R == 0 || C == 0) throw InputError("empty matrix");
+  int label_w = 0;
+  for (const auto& n : row_names) label_w = std::max(label_w, cv::getTextSize(n, kFont, 0.45, 1, nullptr).width);
+  int cw = 110;
+  for (const auto& n : col_names) cw = std::max(cw, cv::getTextSize(n, kFont, 0.42, 1, nullptr).width + 12);
+  const int ch = 56, left = label_w + 16, top = 60;
+  const int note_w = cv::getTextSize("rows: agent, columns: partner; mean sparse return +/- s.e., both seats", kFont, 0.42, 1, nullptr).width;
+  cv::Mat img(top + R * ch + 40, std::max(left + C * cw + 20, note_w + 20), CV_8UC3, cv::Scalar(255, 255, 255));
+  Text(img, title, {8, 22}, 0.6, {0, 0, 0}, 1);
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  for (const auto& r : mean)
+    for (double v : r)
+      if (std::isfinite(v)) {
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
+      }
+  if (!(lo <= hi)) lo = hi = 0;
+  for (int c = 0; c < C; ++c) Text(img, col_names[c], {left + c * cw + 6, top - 10}, 0.42, {0, 0, 0});
+  for (int r = 0; r < R; ++r) {
+    Text(img, row_names[r], {8, top + r * ch + ch / 2 + 5}, 0.45, {0, 0, 0});
+    for (int c = 0; c < C; ++c) {
+      const cv::Rect cell(left + c * cw, top + r * ch, cw, ch);
+      const double v = mean[r][c];
+      if (!std::isfinite(v)) {
+        cv::rectangle(img, cell, cv::Scalar(235, 235, 235), cv::FILLED);
+      } else {
+        // White (lowest) to dark green (highest).
+        const double t = hi > lo ? (v - lo) / (hi - lo) : 1.0;
+        const cv::Scalar color(255 - 200 * t, 255 - 80 * t, 255 - 200 * t);
+        cv::rectangle(img, cell, color, cv::FILLED);
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%.1f", v);
+        const cv::Scalar ink = t > 0.6 ? cv::Scalar(255, 255, 255) : cv::Scalar(0, 0, 0);
+        Text(img, buf, {cell.x + 10, cell.y + 24}, 0.6, ink, 1);
+        std::snprintf(buf, sizeof buf, "+/- %.1f", se[r][c]);
+        Text(img, buf, {cell.x + 10, cell.y + 46}, 0.42, ink, 1);
+      }
+      cv::rectangle(img, cell, cv::Scalar(160, 160, 160), 1);
+    }
+  }
+  Text(img, "rows: agent, columns: partner; mean sparse return +/- s.e., both seats", {8, img.rows - 14}, 0.42,
+       {60, 60, 60});
+  Write(path, img);
+}
+
+}  // namespace goat::render

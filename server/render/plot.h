@@ -1,0 +1,30 @@
+// Plots with OpenCV: line charts of training curves (`goat plot`) and heat maps of evaluation
+// matrices (`goat eval --heatmap`), written as PNG.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace goat::render {
+
+struct Series {
+  std::string name;
+  std::vector<double> x, y;
+};
+
+struct Panel {
+  std::string title, x_label;
+  std::vector<Series> series;
+};
+
+// Panels in a grid of `columns`, each `width`×`height` pixels; throws InputError when the file
+// cannot be written.
+void WriteLineCharts(const std::string& path, const std::vector<Panel>& panels, int columns = 2,
+                     int width = 560, int height = 360);
+
+// rows × cols values (NaN: empty cell), each cell labelled "mean ± se".
+void WriteHeatmap(const std::string& path, const std::string& title, const std::vector<std::string>& row_names,
+                  const std::vector<std::string>& col_names, const std::vector<std::vector<double>>& mean,
+                  const std::vector<std::vector<double>>& stderr_);
+
+}  // namespace goat::render
