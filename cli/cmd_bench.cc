@@ -178,9 +178,13 @@ Runner RegisterBench(CLI::App& app) {
   RegisterBenchNn(*sub, nn_runner);
   std::function<int()> server_runner;
   RegisterBenchServer(*sub, server_runner);
+  std::function<int()> train_runner;
+  RegisterBenchTrain(*sub, train_runner);
   CLI::App* server = sub->get_subcommand("server");
-  return [args, env, server, nn_runner, server_runner] {
+  CLI::App* train = sub->get_subcommand("train");
+  return [args, env, server, train, nn_runner, server_runner, train_runner] {
     if (env->parsed()) return RunBenchEnv(*args);
+    if (train->parsed()) return train_runner();
     return server->parsed() ? server_runner() : nn_runner();
   };
 }

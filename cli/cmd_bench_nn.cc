@@ -69,7 +69,7 @@ struct Replicas {
 };
 
 std::string RunTorch(const NnArgs& a, int width, int height) {
-  std::string cmd = "/usr/bin/python3 tools/bench_torch.py --threads " + std::to_string(a.threads) +
+  std::string cmd = "/usr/bin/python3 " + std::string(GOAT_TOOLS_DIR) + "/bench_torch.py --threads " + std::to_string(a.threads) +
                     " --width " + std::to_string(width) + " --height " + std::to_string(height) +
                     " --seconds " + std::to_string(a.seconds) + " 2>/dev/null";
   FILE* p = popen(cmd.c_str(), "r");
