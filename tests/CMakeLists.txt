@@ -65,5 +65,12 @@ goat_add_test(training_unit_tests
   DEPS goat_training nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
 add_test(NAME cli_train_contract
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>)
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_train_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
+
+# Learning checks: hours on 2 cores, run only with GOAT_LONG_TESTS=1 (skipped otherwise).
+add_test(NAME long_learning_checks
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/long/learning_test.sh $<TARGET_FILE:goat_cli>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(long_learning_checks PROPERTIES TIMEOUT 14400 SKIP_RETURN_CODE 77 LABELS long)

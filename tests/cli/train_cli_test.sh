@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # goat train sp through the binary: a tiny preset, a run stopped after 3 iterations and resumed
-# ends with the same weights as an uninterrupted run; bad presets exit 2 naming the key.
+# ends with the same weights as an uninterrupted run; bad presets exit 2 naming the key. Then the
+# human-data path: import-human-data, train bc, train bcrl against the BC checkpoint, the eval
+# matrix with its heat map, and goat plot.
+# Usage: train_cli_test.sh GOAT [DATA_DIR]  (DATA_DIR: tests/data)
 set -uo pipefail
 goat="$1"
+data="${2:-$(dirname "$0")/../data}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 fail() { echo "FAIL: $*" >&2; exit 1; }
@@ -37,4 +41,60 @@ err="$("$goat" train sp --preset "$work/bad.json" --out "$work/bad" 2>&1)"; rc=$
 [[ $rc == 2 && "$err" == *"'envz'"* ]] || fail "bad preset: rc=$rc $err"
 err="$("$goat" train sp --preset nosuch --out "$work/bad2" 2>&1)"; rc=$?
 [[ $rc == 2 && "$err" == *"fast"* ]] || fail "unknown preset: rc=$rc $err"
+# The minibatch count is a preset key; the fast preset uses 4.
+echo '{"envs": 2, "episode_length": 20, "chunk_length": 10, "ppo_epochs": 1, "conv_channels": [4, 8, 4], "hidden": 16, "env_steps": 40, "minibatches": 2, "threads": 1}' > "$work/mb.json"
+"$goat" train sp --layout cramped_room --preset "$work/mb.json" --out "$work/mb" > /dev/null 2>&1 || fail "minibatch preset"
+
+# Human data: import (replay check, reward ratio), BC, BC+RL, eval matrix, plots.
+cc="$data/human/counter_circuit_o_1order__2019__all_dummy_subset.jsonl.gz"
+"$goat" import-human-data "$cc" "$data/human/cramped_room__2020__train_debug.jsonl.gz" --out "$work/human.jsonl" \
+  > "$work/import.out" 2> "$work/import.err" || fail "import: $(cat "$work/import.err")"
+python3 - "$work/import.out" <<'PY' || fail "import summary: $(cat "$work/import.out")"
+import json, sys
+s = json.load(open(sys.argv[1]))
+assert s["trials"] == 2 and s["steps"] == 1204 + 301 and s["mismatched_steps"] == 0, s
+r = {t["layout"]: t for t in s["trials_report"]}
+assert r["counter_circuit_o_1order"]["old_dynamics"] and r["counter_circuit_o_1order"]["recorded_over_engine_reward_ratio"] == [0.25]
+assert r["counter_circuit_o_1order"]["engine_sparse_total"] == 280
+assert not r["cramped_room"]["old_dynamics"] and r["cramped_room"]["recorded_over_engine_reward_ratio"] == [1.0]
+PY
+[[ "$(wc -l < "$work/human.jsonl")" == 2 ]] || fail "dataset lines"
+"$goat" import-human-data "$work/tiny.json" --out "$work/x.jsonl" > /dev/null 2>&1
+[[ $? == 2 ]] || fail "a .json preset was accepted as human data"
+err="$("$goat" train bc --data "$work/human.jsonl" --out "$work/bc_mixed" 2>&1)"; rc=$?
+[[ $rc == 2 && "$err" == *"--layout"* ]] || fail "mixed layouts: rc=$rc $err"
+"$goat" train bc --data "$work/human.jsonl" --layout counter_circuit_o_1order --epochs 15 --out "$work/bc" \
+  > "$work/bc.out" 2> "$work/bc.err" || fail "train bc: $(cat "$work/bc.err")"
+python3 - "$work/bc.out" <<'PY' || fail "bc result: $(cat "$work/bc.out")"
+import json, sys
+r = json.load(open(sys.argv[1]))
+assert r["best"]["val_accuracy"] > r["majority_val_accuracy"], r
+assert r["train_samples"] + r["val_samples"] == 2 * 1203, r
+PY
+[[ -f "$work/bc/checkpoints/best/model.safetensors" && "$(wc -l < "$work/bc/metrics.jsonl")" == 15 ]] || fail "bc run files"
+"$goat" train bcrl --layout counter_circuit_o_1order --partner "$work/bc/checkpoints/best" \
+  --preset "$work/tiny.json" --iterations 2 --out "$work/bcrl" > /dev/null 2> "$work/bcrl.err" || fail "bcrl: $(cat "$work/bcrl.err")"
+grep -q '"train bcrl"' "$work/bcrl/run.json" || fail "bcrl run.json"
+grep -q '"algorithm": *"bcrl"' "$work/bcrl/checkpoints/it_000002/config.json" || fail "bcrl checkpoint algorithm"
+err="$("$goat" train bcrl --layout cramped_room --partner "$work/bc/checkpoints/best" --preset "$work/tiny.json" --out "$work/bcrl2" 2>&1)"; rc=$?
+[[ $rc == 2 && "$err" == *"counter_circuit_o_1order"* ]] || fail "partner for another layout: rc=$rc $err"
+# Eval matrix: 2 agents x 2 partners, old dynamics taken from the checkpoints.
+"$goat" eval --layout counter_circuit_o_1order --agents "$work/bc/checkpoints/best" "$work/bcrl/checkpoints/it_000002" \
+  --partners "$work/bc/checkpoints/best" greedy --episodes 2 --horizon 50 --out "$work/matrix.json" \
+  --heatmap "$work/matrix.png" > "$work/matrix.out" || fail "eval matrix"
+python3 - "$work/matrix.json" <<'PY' || fail "matrix json: $(cat "$work/matrix.json")"
+import json, sys
+m = json.load(open(sys.argv[1]))
+assert m["old_dynamics"] is True and len(m["matrix"]) == 2 and len(m["matrix"][0]) == 2, m
+for row in m["matrix"]:
+    for cell in row:
+        orders = 1 if cell["agent"] == cell["partner"] else 2  # one seat order for self-play
+        assert cell["sparse_return"]["n"] == 2 * orders and len(cell["orders"]) == orders, cell
+PY
+[[ "$(head -c 8 "$work/matrix.png" | od -An -tx1 | tr -d ' ')" == 89504e470d0a1a0a ]] || fail "heat map is not a PNG"
+"$goat" plot "$work/straight" > /dev/null || fail "plot sp"
+"$goat" plot "$work/bc" --out "$work/bc.png" > /dev/null || fail "plot bc"
+[[ -s "$work/straight/curves.png" && -s "$work/bc.png" ]] || fail "plot files"
+"$goat" plot "$work/nosuch" > /dev/null 2>&1
+[[ $? == 2 ]] || fail "plot of a missing run"
 echo "train CLI: all checks passed"
