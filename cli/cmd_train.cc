@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "agents/eval.h"
 #include "cli/commands.h"
 #include "game/check.h"
 #include "training/bc.h"
@@ -128,7 +129,35 @@ int RunTrainSp(const TrainArgs& a) {
                    tty ? "\r" : "", static_cast<long long>(trainer.iteration()),
                    static_cast<long long>(stop), static_cast<long long>(trainer.env_steps()), sps, eta,
                    s.sparse_return, s.entropy, tty ? "   " : "\n");
-    if (trainer.iteration() % cfg.checkpoint_interval == 0 || trainer.iteration() == stop) save();
+    const bool eval = cfg.eval_episodes > 0 &&
+                      (trainer.iteration() % cfg.eval_interval == 0 || trainer.iteration() == total_iters);
+    if (trainer.iteration() % cfg.checkpoint_interval == 0 || trainer.iteration() == stop || eval) save();
+    if (eval) {
+      // Evaluation (algorithms §2.9): the checkpoint with its partner (itself in self-play), both
+      // seats, stochastic actions, full episodes; one metrics line of its own.
+      char name[32];
+      std::snprintf(name, sizeof name, "it_%06lld", static_cast<long long>(trainer.iteration()));
+      const std::string ckpt = (ckpts / name).string();
+      agents::EvalOptions eo;
+      eo.episodes = std::max(1, (cfg.eval_episodes + 1) / 2);
+      eo.horizon = cfg.episode_length;
+      eo.seed = seed + static_cast<uint64_t>(trainer.iteration());
+      eo.threads = cfg.threads;
+      agents::EvalResult er = agents::Evaluate(trainer.layout(), ckpt, partner.empty() ? ckpt : partner, eo);
+      std::vector<double> all;
+      for (const auto& o : er.orders) all.insert(all.end(), o.returns.begin(), o.returns.end());
+      const agents::Summary sm = agents::Summarize(all);
+      nlohmann::json ej = {{"iteration", trainer.iteration()},
+                           {"env_steps", trainer.env_steps()},
+                           {"eval_partner", partner.empty() ? "self" : partner},
+                           {"eval_episodes", sm.n},
+                           {"eval_sparse_return", sm.mean},
+                           {"eval_stderr", sm.stderr_}};
+      metrics << ej.dump() << "\n";
+      metrics.flush();
+      std::fprintf(stderr, "%seval at it %lld: return %.1f ± %.1f over %d episodes\n", tty ? "\r" : "",
+                   static_cast<long long>(trainer.iteration()), sm.mean, sm.stderr_, sm.n);
+    }
   }
   if (tty) std::fprintf(stderr, "\n");
   std::printf("{\"run\":\"%s\",\"iterations\":%lld,\"env_steps\":%lld,\"checkpoint\":\"%s\"}\n", run.c_str(),

@@ -19,7 +19,9 @@ JSON
 "$goat" train sp --layout cramped_room --preset "$work/tiny.json" --seed 4 --out "$work/straight" \
   > "$work/straight.out" 2> "$work/straight.err" || fail "straight run: $(cat "$work/straight.err")"
 [[ "$(cat "$work/straight.out")" == *'"iterations":5'* ]] || fail "straight: $(cat "$work/straight.out")"
-[[ "$(wc -l < "$work/straight/metrics.jsonl")" == 5 ]] || fail "metrics lines"
+[[ "$(grep -vc eval_sparse_return "$work/straight/metrics.jsonl")" == 5 ]] || fail "metrics lines"
+# The evaluation of the last iteration (the tiny preset's eval_interval is 25) has its own line.
+[[ "$(grep -c '"eval_sparse_return"' "$work/straight/metrics.jsonl")" == 1 ]] || fail "eval line"
 "$goat" train sp --layout cramped_room --preset "$work/tiny.json" --seed 4 --out "$work/split" \
   --iterations 3 > /dev/null 2>&1 || fail "first part"
 [[ "$(cat "$work/split/checkpoints/latest")" == it_000003 ]] || fail "latest after 3: $(cat "$work/split/checkpoints/latest")"
@@ -32,7 +34,9 @@ cmp -s "$work/straight/checkpoints/it_000005/model.safetensors" "$work/split/che
   || fail "resumed run ends with other weights"
 cmp -s "$work/straight/checkpoints/it_000005/trainer.safetensors" "$work/split/checkpoints/it_000005/trainer.safetensors" \
   || fail "resumed run ends with another critic/optimiser state"
-[[ "$(wc -l < "$work/split/metrics.jsonl")" == 5 ]] || fail "resumed metrics lines: $(wc -l < "$work/split/metrics.jsonl")"
+[[ "$(wc -l < "$work/split/metrics.jsonl")" == 6 ]] || fail "resumed metrics lines: $(wc -l < "$work/split/metrics.jsonl")"
+[[ "$(grep eval_sparse_return "$work/straight/metrics.jsonl")" == "$(grep eval_sparse_return "$work/split/metrics.jsonl")" ]] \
+  || fail "resumed run evaluates differently"
 # The checkpoint plays through the registry.
 out="$("$goat" eval --layout cramped_room --agents "$work/split/checkpoints/it_000005" greedy --episodes 1 --horizon 20 --json)" \
   || fail "eval of the checkpoint"
