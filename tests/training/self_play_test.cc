@@ -2,9 +2,11 @@
 // update moves the policy.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "game/check.h"
 #include "training/self_play.h"
 
 namespace goat::training {
@@ -87,6 +89,66 @@ TEST(SelfPlay, UpdateChangesThePolicyAndReportsSaneStatistics) {
   EXPECT_DOUBLE_EQ(s.shaping_factor, 1.0);
   IterationStats s2 = t.Iterate();
   EXPECT_NEAR(s2.shaping_factor, 1.0 - 60.0 / 1000.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace goat::training
+
+namespace goat::training {
+namespace {
+
+// Minibatches: a random partition of the chunks per epoch, still a function of the seed alone.
+TEST(SelfPlay, MinibatchesAreDeterministicAndResumable) {
+  TrainConfig c = Tiny(true);
+  c.episode_length = 40;
+  c.minibatches = 3;
+  SelfPlayTrainer a(c, "cramped_room", 5), b(c, "cramped_room", 5);
+  c.threads = 2;
+  SelfPlayTrainer two(c, "cramped_room", 5);
+  for (int i = 0; i < 2; ++i) {
+    a.Iterate();
+    b.Iterate();
+    two.Iterate();
+  }
+  EXPECT_EQ(Params(a), Params(b));
+  EXPECT_EQ(Params(a), Params(two));
+  TrainConfig one = c;
+  one.minibatches = 1;
+  SelfPlayTrainer d(one, "cramped_room", 5);
+  d.Iterate();
+  d.Iterate();
+  EXPECT_NE(Params(a), Params(d));  // more Adam steps, other weights
+}
+
+// BC+RL: a frozen MLP partner in the other seat; only the learner trains.
+TEST(SelfPlay, FrozenPartnerStaysFrozenAndTheLearnerTrains) {
+  agents::CheckpointConfig pc;
+  pc.type = "mlp";
+  pc.observation = "featurize";
+  pc.channels = 96;
+  pc.hidden = 16;
+  pc.layout = "cramped_room";
+  pc.width = 5;
+  pc.height = 4;
+  pc.old_dynamics = true;
+  auto partner = std::make_shared<agents::ActorNetwork>(pc);
+  Rng r(3);
+  partner->Init(r);
+  const auto before = partner->module().State();
+  SelfPlayTrainer t(Tiny(false), "cramped_room", 9, partner);
+  const std::vector<float> p0 = Params(t);
+  IterationStats s = t.Iterate();
+  EXPECT_EQ(t.env_steps(), 3 * 20);
+  EXPECT_TRUE(std::isfinite(s.policy_loss) && std::isfinite(s.value_loss));
+  EXPECT_NE(Params(t), p0);
+  for (const auto& [name, v] : partner->module().State())
+    EXPECT_EQ(std::vector<float>(v.data(), v.data() + v.size()),
+              std::vector<float>(before.at(name).data(), before.at(name).data() + before.at(name).size()))
+        << name;
+  EXPECT_EQ(t.actor().config().algorithm, "bcrl");
+  pc.layout = "asymmetric_advantages";
+  EXPECT_THROW(SelfPlayTrainer(Tiny(false), "cramped_room", 9, std::make_shared<agents::ActorNetwork>(pc)),
+               InputError);
 }
 
 }  // namespace
