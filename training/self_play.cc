@@ -108,7 +108,29 @@ void SelfPlayTrainer::Rollout(Rng& rng, IterationStats& st) {
 
   std::vector<ov::Env> envs;
   envs.reserve(E);
-  for (int e = 0; e < E; ++e) envs.emplace_back(layout_, T);
+  if (config_.random_start) {
+    // Random joint start positions (overcooked_ai's random_start_pos): distinct floor cells drawn
+    // uniformly, players facing north, no objects.
+    std::vector<int> floor;
+    for (int y = 0; y < layout_.height(); ++y)
+      for (int x = 0; x < layout_.width(); ++x)
+        if (layout_.IsFloor(x, y)) floor.push_back(y * layout_.width() + x);
+    for (int e = 0; e < E; ++e) {
+      ov::State start = layout_.start_state();
+      const uint32_t a = rng.Below(static_cast<uint32_t>(floor.size()));
+      uint32_t b = rng.Below(static_cast<uint32_t>(floor.size() - 1));
+      if (b >= a) ++b;
+      const int cells[2] = {floor[a], floor[b]};
+      for (int p = 0; p < 2; ++p) {
+        start.players[p].x = static_cast<uint8_t>(cells[p] % layout_.width());
+        start.players[p].y = static_cast<uint8_t>(cells[p] / layout_.width());
+        start.players[p].dir = 0;
+      }
+      envs.emplace_back(layout_, T, &start);
+    }
+  } else {
+    for (int e = 0; e < E; ++e) envs.emplace_back(layout_, T);
+  }
   learner_seat_.assign(E, 0);
   if (partner_)
     for (int e = 0; e < E; ++e) learner_seat_[e] = static_cast<int>(rng.Below(2));

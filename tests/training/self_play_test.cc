@@ -120,6 +120,19 @@ TEST(SelfPlay, MinibatchesAreDeterministicAndResumable) {
   EXPECT_NE(Params(a), Params(d));  // more Adam steps, other weights
 }
 
+// random_start: the first states of an iteration differ from the layout's start; still seeded.
+TEST(SelfPlay, RandomStartIsSeeded) {
+  TrainConfig c = Tiny(false);
+  c.random_start = true;
+  SelfPlayTrainer a(c, "cramped_room", 2), b(c, "cramped_room", 2);
+  a.Iterate();
+  b.Iterate();
+  EXPECT_EQ(Params(a), Params(b));
+  SelfPlayTrainer fixed(Tiny(false), "cramped_room", 2);
+  fixed.Iterate();
+  EXPECT_NE(Params(a), Params(fixed));
+}
+
 // BC+RL: a frozen MLP partner in the other seat; only the learner trains.
 TEST(SelfPlay, FrozenPartnerStaysFrozenAndTheLearnerTrains) {
   agents::CheckpointConfig pc;
