@@ -73,6 +73,9 @@ SelfPlayTrainer::SelfPlayTrainer(const TrainConfig& config, const std::string& l
                        1, config.recurrent, 1.0f};
   cc.conv = ac.conv;
   critic_ = std::make_unique<agents::RecurrentNet>(cc);
+  // Second shard of the update: replicas whose gradients are added to the masters' (below).
+  actor_shard_ = std::make_unique<agents::ActorNetwork>(ac);
+  critic_shard_ = std::make_unique<agents::RecurrentNet>(cc);
   Rng init(seed);
   Rng a = init.Fork(1), c = init.Fork(2);
   actor_->Init(a);
@@ -274,80 +277,105 @@ void SelfPlayTrainer::Update(Rng& rng, IterationStats& st) {
   const int chunks = T / L;
   const int M = std::min(config_.minibatches, chunks);
   const double scale_all = 1.0 / static_cast<double>(chunks);
-  nn::Tensor chunk_obs, d_out;
-  std::vector<float> target(total), d_v, group_returns;
+  std::vector<float> target(total), group_returns;
   auto actor_params = actor_->module().Parameters();
   auto critic_params = critic_->Parameters();
-  agents::RecurrentNet& actor = *actor_->recurrent();
-  double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0, agn = 0, cgn = 0;
+  auto actor_shard_params = actor_shard_->module().Parameters();
+  auto critic_shard_params = critic_shard_->Parameters();
+  auto sync = [](const nn::NamedParameters& from, const nn::NamedParameters& to) {
+    for (size_t i = 0; i < from.size(); ++i)
+      std::copy_n(from[i].second->value.data(), from[i].second->value.size(), to[i].second->value.data());
+  };
+  auto add_grads = [](const nn::NamedParameters& from, const nn::NamedParameters& to) {
+    for (size_t i = 0; i < from.size(); ++i) {
+      const float* g = from[i].second->grad.data();
+      float* d = to[i].second->grad.data();
+      for (int64_t j = 0; j < from[i].second->grad.size(); ++j) d[j] += g[j];
+    }
+  };
+  double agn = 0, cgn = 0;
   nn::Tensor h0_zero({N, config_.hidden});
   std::vector<int> order(chunks);
   for (int c = 0; c < chunks; ++c) order[c] = c;
-  // The actor's and the critic's passes of an epoch are independent (separate networks,
-  // buffers and optimisers), so they run on two threads; the numbers do not depend on the
-  // thread count.
-  nn::Tensor chunk_cobs, d_outc;
   const int64_t rows = static_cast<int64_t>(L) * N;
+  // Each minibatch is split into two fixed shards of chunks (even / odd positions); shard k runs
+  // the actor and the critic on its own replica, on thread k. The shard gradients are summed in
+  // a fixed order, so the numbers do not depend on the thread count.
+  struct Shard {
+    nn::Tensor chunk_obs, chunk_cobs, d_out, d_outc;
+    std::vector<float> d_v;
+    double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0;
+  } shards[2];
   for (int epoch = 0; epoch < config_.ppo_epochs; ++epoch) {
     if (M > 1)
       for (int i = chunks - 1; i > 0; --i) std::swap(order[i], order[rng.Below(static_cast<uint32_t>(i + 1))]);
     std::vector<std::vector<int>> groups(M);
     for (int i = 0; i < chunks; ++i) groups[i * M / chunks].push_back(order[i]);
-    pool_->ParallelFor(2, [&](int k) {
-      for (const std::vector<int>& group : groups) {
-        const double scale = 1.0 / static_cast<double>(group.size());
-        if (k == 0) {
-          actor_->module().ZeroGrad();
-          for (int c : group) {
-            const int64_t first = static_cast<int64_t>(c) * rows;
-            SliceRows(obs_, first, rows, chunk_obs);
-            const nn::Tensor& out = actor.ForwardSequence(chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
-                                                          start_mask_.data() + first);
-            d_out.Resize({static_cast<int>(rows), 6});
-            PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
-                                           logp_.data() + first, adv_.data() + first,
-                                           static_cast<float>(config_.clip),
-                                           static_cast<float>(config_.entropy_coef), d_out.data());
-            for (int64_t j = 0; j < d_out.size(); ++j) d_out.data()[j] *= static_cast<float>(scale);
-            actor.BackwardSequence(d_out);
-            pl += s.policy_loss * scale_all;
-            ent += s.entropy * scale_all;
-            ratio += s.ratio * scale_all;
-            clipf += s.clip_fraction * scale_all;
-          }
-          agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm)) / M;
-          actor_opt_->Step();
-        } else {
-          // The value normaliser sees each minibatch's returns before its loss (§2.1.2).
-          if (config_.value_norm) {
-            group_returns.clear();
-            for (int c : group)
-              group_returns.insert(group_returns.end(), returns_.begin() + static_cast<int64_t>(c) * rows,
-                                   returns_.begin() + static_cast<int64_t>(c + 1) * rows);
-            value_norm_.Update(group_returns.data(), group_returns.size());
-          }
-          for (int c : group)
-            for (int64_t i = static_cast<int64_t>(c) * rows; i < static_cast<int64_t>(c + 1) * rows; ++i)
-              target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
-          critic_->ZeroGrad();
-          for (int c : group) {
-            const int64_t first = static_cast<int64_t>(c) * rows;
-            SliceRows(cobs_, first, rows, chunk_cobs);
-            const nn::Tensor& v = critic_->ForwardSequence(chunk_cobs, L, config_.recurrent ? h_critic_[c] : h0_zero,
-                                                           start_mask_.data() + first);
-            d_v.resize(static_cast<size_t>(rows));
-            vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
-                            static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
-                            d_v.data()) * scale_all;
-            d_outc.Resize({static_cast<int>(rows), 1});
-            for (int64_t j = 0; j < rows; ++j) d_outc.data()[j] = static_cast<float>(d_v[j] * scale);
-            critic_->BackwardSequence(d_outc);
-          }
-          cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm)) / M;
-          critic_opt_->Step();
-        }
+    for (const std::vector<int>& group : groups) {
+      const double scale = 1.0 / static_cast<double>(group.size());
+      // The value normaliser sees each minibatch's returns before its loss (§2.1.2).
+      if (config_.value_norm) {
+        group_returns.clear();
+        for (int c : group)
+          group_returns.insert(group_returns.end(), returns_.begin() + static_cast<int64_t>(c) * rows,
+                               returns_.begin() + static_cast<int64_t>(c + 1) * rows);
+        value_norm_.Update(group_returns.data(), group_returns.size());
       }
-    });
+      for (int c : group)
+        for (int64_t i = static_cast<int64_t>(c) * rows; i < static_cast<int64_t>(c + 1) * rows; ++i)
+          target[i] = config_.value_norm ? value_norm_.Normalize(returns_[i]) : returns_[i];
+      sync(actor_params, actor_shard_params);
+      sync(critic_params, critic_shard_params);
+      pool_->ParallelFor(2, [&](int k) {
+        Shard& sh = shards[k];
+        agents::RecurrentNet& actor = k == 0 ? *actor_->recurrent() : *actor_shard_->recurrent();
+        agents::RecurrentNet& critic = k == 0 ? *critic_ : *critic_shard_;
+        actor.ZeroGrad();
+        critic.ZeroGrad();
+        for (size_t g = static_cast<size_t>(k); g < group.size(); g += 2) {
+          const int c = group[g];
+          const int64_t first = static_cast<int64_t>(c) * rows;
+          SliceRows(obs_, first, rows, sh.chunk_obs);
+          const nn::Tensor& out = actor.ForwardSequence(sh.chunk_obs, L, config_.recurrent ? h_actor_[c] : h0_zero,
+                                                        start_mask_.data() + first);
+          sh.d_out.Resize({static_cast<int>(rows), 6});
+          PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
+                                         logp_.data() + first, adv_.data() + first, static_cast<float>(config_.clip),
+                                         static_cast<float>(config_.entropy_coef), sh.d_out.data());
+          for (int64_t j = 0; j < sh.d_out.size(); ++j) sh.d_out.data()[j] *= static_cast<float>(scale);
+          actor.BackwardSequence(sh.d_out);
+          sh.pl += s.policy_loss * scale_all;
+          sh.ent += s.entropy * scale_all;
+          sh.ratio += s.ratio * scale_all;
+          sh.clipf += s.clip_fraction * scale_all;
+
+          SliceRows(cobs_, first, rows, sh.chunk_cobs);
+          const nn::Tensor& v = critic.ForwardSequence(sh.chunk_cobs, L, config_.recurrent ? h_critic_[c] : h0_zero,
+                                                       start_mask_.data() + first);
+          sh.d_v.resize(static_cast<size_t>(rows));
+          sh.vl += ValueLoss(static_cast<int>(rows), v.data(), values_.data() + first, target.data() + first,
+                             static_cast<float>(config_.value_clip), static_cast<float>(config_.huber_delta),
+                             sh.d_v.data()) * scale_all;
+          sh.d_outc.Resize({static_cast<int>(rows), 1});
+          for (int64_t j = 0; j < rows; ++j) sh.d_outc.data()[j] = static_cast<float>(sh.d_v[j] * scale);
+          critic.BackwardSequence(sh.d_outc);
+        }
+      });
+      add_grads(actor_shard_params, actor_params);
+      add_grads(critic_shard_params, critic_params);
+      agn += nn::ClipGradNorm(actor_params, static_cast<float>(config_.max_grad_norm)) / M;
+      actor_opt_->Step();
+      cgn += nn::ClipGradNorm(critic_params, static_cast<float>(config_.max_grad_norm)) / M;
+      critic_opt_->Step();
+    }
+  }
+  double pl = 0, vl = 0, ent = 0, ratio = 0, clipf = 0;
+  for (const Shard& sh : shards) {
+    pl += sh.pl;
+    vl += sh.vl;
+    ent += sh.ent;
+    ratio += sh.ratio;
+    clipf += sh.clipf;
   }
   const double inv = 1.0 / config_.ppo_epochs;
   st.policy_loss = pl * inv;

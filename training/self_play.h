@@ -61,6 +61,8 @@ class SelfPlayTrainer {
   uint64_t seed_;
   std::unique_ptr<agents::ActorNetwork> actor_;
   std::unique_ptr<agents::RecurrentNet> critic_;
+  std::unique_ptr<agents::ActorNetwork> actor_shard_;   // replicas for the update's second shard
+  std::unique_ptr<agents::RecurrentNet> critic_shard_;
   std::unique_ptr<nn::Adam> actor_opt_, critic_opt_;
   ValueNorm value_norm_;
   std::unique_ptr<ThreadPool> pool_;

@@ -95,8 +95,7 @@ void Conv2d3x3::InitOrthogonal(float gain, Rng& rng) {
 
 namespace {
 // Calls tap(output cell, kernel tap kx·3+ky, input cell) for every in-bounds 3×3 tap of every cell
-// of an [N, X, Y] grid (zero padding 1); cells are numbered (n·X + x)·Y + y. Columns of the im2col
-// matrix follow PyTorch's weight order (channel, kx, ky), so the weight is used as it is stored.
+// of an [N, X, Y] grid (zero padding 1); cells are numbered (n·X + x)·Y + y.
 template <typename Tap>
 void ForEachTap(int N, int X, int Y, Tap&& tap) {
   for (int n = 0; n < N; ++n)
@@ -116,28 +115,24 @@ void ForEachTap(int N, int X, int Y, Tap&& tap) {
 }  // namespace
 
 void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
-  // Row by row with contiguous writes: for each output cell gather its nine taps (zero outside the
-  // grid), then write channel-major (c, kx·3+ky). This is the hot spot of a batch-1 action.
+  // Row by row with contiguous writes: for each output cell copy its nine taps (zeros outside the
+  // grid) tap by tap. This is the hot spot of a batch-1 action.
   const int N = x.dim(0), X = x.dim(1), Y = x.dim(2), C = in_;
   col.resize(static_cast<int64_t>(N) * X * Y, 9 * C);
-  static const std::vector<float> kZeros(4096, 0.f);
-  GOAT_CHECK(C <= 4096, "Conv2d3x3: too many input channels");
   const float* src = x.data();
   float* dst = col.data();
   for (int n = 0; n < N; ++n)
     for (int i = 0; i < X; ++i)
       for (int j = 0; j < Y; ++j) {
-        const float* taps[9];
-        for (int kx = 0; kx < 3; ++kx)
-          for (int ky = 0; ky < 3; ++ky) {
-            int si = i + kx - 1, sj = j + ky - 1;
-            bool inside = si >= 0 && si < X && sj >= 0 && sj < Y;
-            taps[kx * 3 + ky] =
-                inside ? src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * C : kZeros.data();
-          }
         float* row = dst + ((static_cast<int64_t>(n) * X + i) * Y + j) * 9 * C;
-        for (int c = 0; c < C; ++c)
-          for (int k = 0; k < 9; ++k) *row++ = taps[k][c];
+        for (int kx = 0; kx < 3; ++kx)
+          for (int ky = 0; ky < 3; ++ky, row += C) {
+            const int si = i + kx - 1, sj = j + ky - 1;
+            if (si >= 0 && si < X && sj >= 0 && sj < Y)
+              std::copy_n(src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * C, C, row);
+            else
+              std::fill_n(row, C, 0.f);
+          }
       }
 }
 
@@ -145,9 +140,16 @@ void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
   GOAT_CHECK(x.rank() == 4 && x.dim(3) == in_,
              "Conv2d3x3: input must be [N, X, Y, " + std::to_string(in_) + "]");
   Im2Col(x, col_);
+  // The stored weight is [out, in·9] in PyTorch's (channel, kx, ky) order; the GEMM wants taps first.
+  const int C = in_;
+  w_tap_.resize(out_, 9 * C);
+  const float* w = w_->value.data();
+  for (int o = 0; o < out_; ++o)
+    for (int c = 0; c < C; ++c)
+      for (int k = 0; k < 9; ++k) w_tap_(o, k * C + c) = w[(static_cast<int64_t>(o) * C + c) * 9 + k];
   y.Resize({x.dim(0), x.dim(1), x.dim(2), out_});
   const int rows = static_cast<int>(col_.rows());
-  Gemm(false, true, rows, out_, 9 * in_, col_.data(), w_->value.data(), y.data(), false);
+  Gemm(false, true, rows, out_, 9 * in_, col_.data(), w_tap_.data(), y.data(), false);
   y.Mat(rows).rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
   x_ = &x;
 }
@@ -155,21 +157,27 @@ void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
 void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
   GOAT_CHECK(x_, "Conv2d3x3::Backward without Forward");
   const int rows = static_cast<int>(col_.rows());
+  const int C = in_;
   ConstMatrixMap dY = dy.Mat(rows);
-  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), w_->grad.data(), true);
+  dw_tap_.resize(out_, 9 * C);
+  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), dw_tap_.data(), false);
+  float* gw = w_->grad.data();
+  for (int o = 0; o < out_; ++o)
+    for (int c = 0; c < C; ++c)
+      for (int k = 0; k < 9; ++k) gw[(static_cast<int64_t>(o) * C + c) * 9 + k] += dw_tap_(o, k * C + c);
   Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) += dY.colwise().sum();
   if (!dx) return;
-  Matrix dcol(rows, 9 * in_);
-  Gemm(false, false, rows, 9 * in_, out_, dy.data(), w_->value.data(), dcol.data(), false);
-  const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2), C = in_;
+  dcol_.resize(rows, 9 * in_);
+  Gemm(false, false, rows, 9 * in_, out_, dy.data(), w_tap_.data(), dcol_.data(), false);
+  const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2);
   dx->Resize(x_->shape());
   dx->SetZero();
   float* d = dx->data();
-  const float* src = dcol.data();
+  const float* src = dcol_.data();
   ForEachTap(N, X, Y, [&](int64_t out, int k, int64_t in) {
-    const float* r = src + out * 9 * C + k;
+    const float* r = src + out * 9 * C + static_cast<int64_t>(k) * C;
     float* t = d + in * C;
-    for (int c = 0; c < C; ++c) t[c] += r[c * 9];
+    for (int c = 0; c < C; ++c) t[c] += r[c];
   });
 }
 
@@ -177,13 +185,27 @@ void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
 
 void ReLU::Forward(const Tensor& x, Tensor& y) {
   y.Resize(x.shape());
-  for (int64_t i = 0; i < x.size(); ++i) y[i] = x[i] > 0 ? x[i] : 0.f;
+  // Branch-free on raw pointers so the loops vectorise (signs are random: a branch mispredicts).
+  const float* in = x.data();
+  float* out = y.data();
+  const int64_t n = x.size();
+  for (int64_t i = 0; i < n; ++i) {
+    const float v = in[i];
+    out[i] = v > 0 ? v : 0.f;
+  }
   y_ = &y;
 }
 
 void ReLU::Backward(const Tensor& dy, Tensor& dx) {
   dx.Resize(y_->shape());
-  for (int64_t i = 0; i < dy.size(); ++i) dx[i] = (*y_)[i] > 0 ? dy[i] : 0.f;
+  const float* y = y_->data();
+  const float* g = dy.data();
+  float* out = dx.data();
+  const int64_t n = dy.size();
+  for (int64_t i = 0; i < n; ++i) {
+    const float gi = g[i];
+    out[i] = y[i] > 0 ? gi : 0.f;
+  }
 }
 
 void Tanh::Forward(const Tensor& x, Tensor& y) {

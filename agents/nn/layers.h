@@ -56,7 +56,10 @@ class Conv2d3x3 : public Module {
   int in_, out_;
   Parameter* w_;
   Parameter* b_;
-  Matrix col_;  // im2col of the input: [N·X·Y, in·9], columns in the weight's (in, kx, ky) order
+  // im2col of the input: [N·X·Y, 9·in], tap-major columns (kx·3+ky, channel) so each tap is one
+  // contiguous copy; the weight is permuted to that order once per Forward (w_tap_).
+  Matrix col_;
+  Matrix w_tap_, dw_tap_, dcol_;
   const Tensor* x_ = nullptr;
 };
 
