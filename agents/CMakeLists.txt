@@ -22,7 +22,11 @@ goat_add_library(goat_agents
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 # The GEMM kernels per instruction set; gemm.cc picks one at run time (never -march=native).
-# GCC 12 warns about its own AVX-512 headers (an intentionally self-initialised __Y).
-set_source_files_properties(nn/gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+# GCC 12 warns about its own AVX-512 headers (an intentionally self-initialised __Y). The baseline
+# build passes the kernels' 8-float vectors in pairs of SSE registers; -Wno-psabi silences GCC's note
+# that this differs from the AVX calling convention (they are internal, inlined functions). With
+# FMA, a·b + c is contracted to one fused multiply-add (ISO C++ mode leaves it off by default).
+set_source_files_properties(nn/gemm_generic.cc PROPERTIES COMPILE_OPTIONS "-Wno-psabi")
+set_source_files_properties(nn/gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma;-ffp-contract=fast")
 set_source_files_properties(nn/gemm_avx512.cc PROPERTIES COMPILE_OPTIONS
-                            "-mavx512f;-mavx512dq;-mavx2;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")
+                            "-mavx512f;-mavx512dq;-mavx2;-mfma;-ffp-contract=fast;-Wno-maybe-uninitialized;-Wno-uninitialized")

@@ -1,6 +1,7 @@
 #include "agents/nn/layers.h"
 
 #include <Eigen/QR>
+#include <algorithm>
 #include <cmath>
 
 #include "agents/nn/gemm.h"
@@ -94,37 +95,48 @@ void Conv2d3x3::InitOrthogonal(float gain, Rng& rng) {
 }
 
 namespace {
-// Calls tap(output cell, kernel tap kx·3+ky, input cell) for every in-bounds 3×3 tap of every cell
-// of an [N, X, Y] grid (zero padding 1); cells are numbered (n·X + x)·Y + y.
+
+// The im2col matrix is built and consumed a block of whole samples at a time (about this many grid
+// cells), so it stays in L2 instead of streaming a 9×-the-activations matrix through memory; the
+// backward pass rebuilds each block from the input rather than keeping the forward's copy.
+constexpr int kBlockCells = 256;
+
+// Calls tap(block row, kernel tap kx·3+ky, input cell) for every in-bounds 3×3 tap of every cell of
+// samples [n0, n1) of an [N, X, Y] grid (zero padding 1); input cells are numbered (n·X + x)·Y + y,
+// block rows from 0 at sample n0.
 template <typename Tap>
-void ForEachTap(int N, int X, int Y, Tap&& tap) {
-  for (int n = 0; n < N; ++n)
+void ForEachTap(int n0, int n1, int X, int Y, Tap&& tap) {
+  int64_t row = 0;
+  for (int n = n0; n < n1; ++n)
     for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j)
+      for (int j = 0; j < Y; ++j, ++row)
         for (int kx = 0; kx < 3; ++kx) {
           int si = i + kx - 1;
           if (si < 0 || si >= X) continue;
           for (int ky = 0; ky < 3; ++ky) {
             int sj = j + ky - 1;
             if (sj < 0 || sj >= Y) continue;
-            tap((static_cast<int64_t>(n) * X + i) * Y + j, kx * 3 + ky,
-                (static_cast<int64_t>(n) * X + si) * Y + sj);
+            tap(row, kx * 3 + ky, (static_cast<int64_t>(n) * X + si) * Y + sj);
           }
         }
 }
+
 }  // namespace
 
-void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
+int Conv2d3x3::SamplesPerBlock(const Tensor& x) {
+  return std::max(1, kBlockCells / (x.dim(1) * x.dim(2)));
+}
+
+void Conv2d3x3::Im2Col(const Tensor& x, int n0, int n1, Matrix& col) const {
   // Row by row with contiguous writes: for each output cell copy its nine taps (zeros outside the
   // grid) tap by tap. This is the hot spot of a batch-1 action.
-  const int N = x.dim(0), X = x.dim(1), Y = x.dim(2), C = in_;
-  col.resize(static_cast<int64_t>(N) * X * Y, 9 * C);
+  const int X = x.dim(1), Y = x.dim(2), C = in_;
+  col.resize(static_cast<int64_t>(n1 - n0) * X * Y, 9 * C);
   const float* src = x.data();
-  float* dst = col.data();
-  for (int n = 0; n < N; ++n)
+  float* row = col.data();
+  for (int n = n0; n < n1; ++n)
     for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j) {
-        float* row = dst + ((static_cast<int64_t>(n) * X + i) * Y + j) * 9 * C;
+      for (int j = 0; j < Y; ++j)
         for (int kx = 0; kx < 3; ++kx)
           for (int ky = 0; ky < 3; ++ky, row += C) {
             const int si = i + kx - 1, sj = j + ky - 1;
@@ -133,52 +145,68 @@ void Conv2d3x3::Im2Col(const Tensor& x, Matrix& col) const {
             else
               std::fill_n(row, C, 0.f);
           }
-      }
 }
 
 void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
   GOAT_CHECK(x.rank() == 4 && x.dim(3) == in_,
              "Conv2d3x3: input must be [N, X, Y, " + std::to_string(in_) + "]");
-  Im2Col(x, col_);
-  // The stored weight is [out, in·9] in PyTorch's (channel, kx, ky) order; the GEMM wants taps first.
+  // The stored weight is [out, in·9] in PyTorch's (channel, kx, ky) order; the GEMMs want taps
+  // first. Both layouts are kept: [out, taps·in] for the input gradient, [taps·in, out] here.
   const int C = in_;
   w_tap_.resize(out_, 9 * C);
+  w_kt_.resize(9 * C, out_);
   const float* w = w_->value.data();
   for (int o = 0; o < out_; ++o)
     for (int c = 0; c < C; ++c)
-      for (int k = 0; k < 9; ++k) w_tap_(o, k * C + c) = w[(static_cast<int64_t>(o) * C + c) * 9 + k];
-  y.Resize({x.dim(0), x.dim(1), x.dim(2), out_});
-  const int rows = static_cast<int>(col_.rows());
-  Gemm(false, true, rows, out_, 9 * in_, col_.data(), w_tap_.data(), y.data(), false);
-  y.Mat(rows).rowwise() += Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
+      for (int k = 0; k < 9; ++k)
+        w_kt_(k * C + c, o) = w_tap_(o, k * C + c) = w[(static_cast<int64_t>(o) * C + c) * 9 + k];
+  const int N = x.dim(0), cells = x.dim(1) * x.dim(2), per = SamplesPerBlock(x);
+  y.Resize({N, x.dim(1), x.dim(2), out_});
+  for (int n0 = 0; n0 < N; n0 += per) {
+    const int n1 = std::min(N, n0 + per);
+    Im2Col(x, n0, n1, col_);
+    Gemm(false, false, static_cast<int>(col_.rows()), out_, 9 * C, col_.data(), w_kt_.data(),
+         y.data() + static_cast<int64_t>(n0) * cells * out_, false);
+  }
+  y.Mat(static_cast<int64_t>(N) * cells).rowwise() +=
+      Eigen::Map<const Eigen::RowVectorXf>(b_->value.data(), out_);
   x_ = &x;
 }
 
 void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
   GOAT_CHECK(x_, "Conv2d3x3::Backward without Forward");
-  const int rows = static_cast<int>(col_.rows());
+  const Tensor& x = *x_;
+  const int N = x.dim(0), X = x.dim(1), Y = x.dim(2), cells = X * Y, per = SamplesPerBlock(x);
   const int C = in_;
-  ConstMatrixMap dY = dy.Mat(rows);
+  if (dx) {
+    dx->Resize(x.shape());
+    dx->SetZero();
+  }
   dw_tap_.resize(out_, 9 * C);
-  Gemm(true, false, out_, 9 * in_, rows, dy.data(), col_.data(), dw_tap_.data(), false);
+  if (N == 0) dw_tap_.setZero();
+  for (int n0 = 0; n0 < N; n0 += per) {
+    const int n1 = std::min(N, n0 + per);
+    Im2Col(x, n0, n1, col_);
+    const int rows = static_cast<int>(col_.rows());
+    const float* dyb = dy.data() + static_cast<int64_t>(n0) * cells * out_;
+    Gemm(true, false, out_, 9 * C, rows, dyb, col_.data(), dw_tap_.data(), n0 > 0);
+    if (!dx) continue;
+    dcol_.resize(rows, 9 * C);
+    Gemm(false, false, rows, 9 * C, out_, dyb, w_tap_.data(), dcol_.data(), false);
+    float* d = dx->data();
+    const float* src = dcol_.data();
+    ForEachTap(n0, n1, X, Y, [&](int64_t row, int k, int64_t in) {
+      const float* r = src + row * 9 * C + static_cast<int64_t>(k) * C;
+      float* t = d + in * C;
+      for (int c = 0; c < C; ++c) t[c] += r[c];
+    });
+  }
   float* gw = w_->grad.data();
   for (int o = 0; o < out_; ++o)
     for (int c = 0; c < C; ++c)
       for (int k = 0; k < 9; ++k) gw[(static_cast<int64_t>(o) * C + c) * 9 + k] += dw_tap_(o, k * C + c);
-  Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) += dY.colwise().sum();
-  if (!dx) return;
-  dcol_.resize(rows, 9 * in_);
-  Gemm(false, false, rows, 9 * in_, out_, dy.data(), w_tap_.data(), dcol_.data(), false);
-  const int N = x_->dim(0), X = x_->dim(1), Y = x_->dim(2);
-  dx->Resize(x_->shape());
-  dx->SetZero();
-  float* d = dx->data();
-  const float* src = dcol_.data();
-  ForEachTap(N, X, Y, [&](int64_t out, int k, int64_t in) {
-    const float* r = src + out * 9 * C + static_cast<int64_t>(k) * C;
-    float* t = d + in * C;
-    for (int c = 0; c < C; ++c) t[c] += r[c];
-  });
+  Eigen::Map<Eigen::RowVectorXf>(b_->grad.data(), out_) +=
+      dy.Mat(static_cast<int64_t>(N) * cells).colwise().sum();
 }
 
 // ---------------------------------------------------------------------------------------------

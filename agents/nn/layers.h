@@ -52,14 +52,17 @@ class Conv2d3x3 : public Module {
   int out() const { return out_; }
 
  private:
-  void Im2Col(const Tensor& x, Matrix& col) const;
+  // im2col of samples [n0, n1): [(n1 − n0)·X·Y, 9·in], tap-major columns (kx·3+ky, channel) so
+  // each tap is one contiguous copy.
+  void Im2Col(const Tensor& x, int n0, int n1, Matrix& col) const;
+  static int SamplesPerBlock(const Tensor& x);
   int in_, out_;
   Parameter* w_;
   Parameter* b_;
-  // im2col of the input: [N·X·Y, 9·in], tap-major columns (kx·3+ky, channel) so each tap is one
-  // contiguous copy; the weight is permuted to that order once per Forward (w_tap_).
-  Matrix col_;
-  Matrix w_tap_, dw_tap_, dcol_;
+  // The weight permuted to tap-major order once per Forward ([out, 9·in] and its transpose); one
+  // block's im2col and its gradient (reused buffers).
+  Matrix w_tap_, w_kt_, dw_tap_;
+  Matrix col_, dcol_;
   const Tensor* x_ = nullptr;
 };
 

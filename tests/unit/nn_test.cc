@@ -2,9 +2,12 @@
 // policy stack, Adam, and safetensors I/O (round trip, malformed and fuzzed files).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <functional>
+#include <string>
+#include <tuple>
 
 #include "agents/nn/gemm.h"
 #include "agents/nn/heads.h"
@@ -88,6 +91,38 @@ TEST(NnGrad, Conv2d3x3) {
   conv.Backward(r, &dx);
   auto ps = conv.Parameters();
   ExpectGradients(loss, {P("x", x, dx), P("weight", *ps[0].second), P("bias", *ps[1].second)});
+}
+
+TEST(NnGrad, ConvBlocksOfSamplesMatchOneSampleAtATime) {
+  // The layer works a block of whole samples at a time (about 256 cells: 12 samples of 5×4 here);
+  // 30 samples (blocks of 12, 12, 6) must give what 30 separate one-sample passes give.
+  Rng rng(4);
+  Conv2d3x3 conv(3, 5);
+  conv.InitOrthogonal(std::sqrt(2.f), rng);
+  Randomize(conv.Parameters()[1].second->value, rng, 0.1f);
+  const int N = 30, X = 5, Y = 4;
+  Tensor x({N, X, Y, 3}), r({N, X, Y, 5}), y, dx;
+  Randomize(x, rng);
+  Randomize(r, rng);
+  conv.ZeroGrad();
+  conv.Forward(x, y);
+  conv.Backward(r, &dx);
+  const Tensor dw = conv.Parameters()[0].second->grad, db = conv.Parameters()[1].second->grad;
+  conv.ZeroGrad();
+  const int64_t in = X * Y * 3, out = X * Y * 5;
+  for (int n = 0; n < N; ++n) {
+    Tensor xn({1, X, Y, 3}), rn({1, X, Y, 5}), yn, dxn;
+    std::copy_n(x.data() + n * in, in, xn.data());
+    std::copy_n(r.data() + n * out, out, rn.data());
+    conv.Forward(xn, yn);
+    conv.Backward(rn, &dxn);
+    for (int64_t i = 0; i < out; ++i) ASSERT_NEAR(yn[i], y[n * out + i], 1e-5) << n;
+    for (int64_t i = 0; i < in; ++i) ASSERT_NEAR(dxn[i], dx[n * in + i], 1e-5) << n;
+  }
+  const Tensor& dw1 = conv.Parameters()[0].second->grad;
+  const Tensor& db1 = conv.Parameters()[1].second->grad;
+  for (int64_t i = 0; i < dw.size(); ++i) EXPECT_NEAR(dw1[i], dw[i], 1e-3);
+  for (int64_t i = 0; i < db.size(); ++i) EXPECT_NEAR(db1[i], db[i], 1e-3);
 }
 
 TEST(NnGrad, ConvMatchesDirectConvolution) {
@@ -308,9 +343,20 @@ TEST(NnGrad, WholeRecurrentPolicyStack) {
   ExpectGradients(forward, probes, 1e-2, 3e-2);
 }
 
+void ExpectEveryKernelMatchesANaiveProduct(int m, int n, int k);
+
 TEST(Gemm, EveryKernelMatchesANaiveProduct) {
+  // Shapes for both paths: register tiles with row and column tails, k blocks of Aᵀ·B, and Eigen.
+  for (auto [m, n, k] : {std::tuple{37, 19, 53}, {600, 40, 144}, {16, 288, 700}, {5, 7, 0},
+                         {300, 200, 250}}) {
+    SCOPED_TRACE(std::to_string(m) + "x" + std::to_string(n) + "x" + std::to_string(k));
+    ExpectEveryKernelMatchesANaiveProduct(m, n, k);
+  }
+  std::printf("  GEMM kernel in use: %s\n", GemmKernel());
+}
+
+void ExpectEveryKernelMatchesANaiveProduct(int m, int n, int k) {
   Rng rng(12);
-  const int m = 37, n = 19, k = 53;
   std::vector<float> a(m * k), b(k * n), c0(m * n, 0.5f);
   for (auto& x : a) x = StandardNormal(rng);
   for (auto& x : b) x = StandardNormal(rng);
@@ -333,7 +379,6 @@ TEST(Gemm, EveryKernelMatchesANaiveProduct) {
             }
         }
   EXPECT_GE(ran, 8);  // at least the generic kernel
-  std::printf("  GEMM kernel in use: %s\n", GemmKernel());
 }
 
 TEST(Optim, AdamFollowsPyTorch) {
