@@ -10,10 +10,10 @@
 #include "agents/agent.h"
 #include "agents/eval.h"
 #include "cli/commands.h"
+#include "cli/files.h"
 #include "server/net/bot.h"
 #include "server/render/plot.h"
 #include "game/check.h"
-#include "game/literal.h"
 
 namespace goat::cli {
 
@@ -114,11 +114,7 @@ int RunEvalMatrix(const EvalArgs& a, const overcooked::Layout& layout) {
                       {"episodes_per_order", a.options.episodes}, {"agents", a.agents},
                       {"partners", partners},            {"matrix", matrix}};
   if (a.json) std::printf("%s\n", j.dump().c_str());
-  if (!a.out.empty()) {
-    std::ofstream f(a.out, std::ios::trunc);
-    f << j.dump(2) << "\n";
-    if (!f) throw InputError("cannot write " + a.out);
-  }
+  if (!a.out.empty()) WriteAtomic(a.out, j.dump(2) + "\n");
   if (!a.heatmap.empty())
     render::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
   return 0;
@@ -139,32 +135,21 @@ int RunEval(EvalArgs& a) {
   }
   auto sr = agents::Summarize(all_ret), sd = agents::Summarize(all_del);
   if (a.json) {
-    std::string out = "{\"layout\":";
-    AppendJsonString(out, layout.name());
-    out += ",\"old_dynamics\":" + std::string(layout.old_dynamics() ? "true" : "false") +
-           ",\"horizon\":" + std::to_string(a.options.horizon) +
-           ",\"seed\":" + std::to_string(a.options.seed) +
-           ",\"episodes_per_order\":" + std::to_string(a.options.episodes) + ",\"orders\":[";
-    auto stat = [&](const agents::Summary& s) {
-      std::string t = "{\"mean\":";
-      AppendJsonNumber(t, s.mean);
-      t += ",\"stderr\":";
-      AppendJsonNumber(t, s.stderr_);
-      t += ",\"n\":" + std::to_string(s.n) + "}";
-      return t;
-    };
-    for (size_t k = 0; k < r.orders.size(); ++k) {
-      const auto& o = r.orders[k];
-      if (k) out += ',';
-      out += "{\"seat0\":";
-      AppendJsonString(out, o.seat0);
-      out += ",\"seat1\":";
-      AppendJsonString(out, o.seat1);
-      out += ",\"sparse_return\":" + stat(agents::Summarize(o.returns)) +
-             ",\"deliveries\":" + stat(agents::Summarize(o.deliveries)) + "}";
-    }
-    out += "],\"sparse_return\":" + stat(sr) + ",\"deliveries\":" + stat(sd) + "}\n";
-    std::fputs(out.c_str(), stdout);
+    nlohmann::json orders = nlohmann::json::array();
+    for (const auto& o : r.orders)
+      orders.push_back({{"seat0", o.seat0},
+                        {"seat1", o.seat1},
+                        {"sparse_return", StatJson(agents::Summarize(o.returns))},
+                        {"deliveries", StatJson(agents::Summarize(o.deliveries))}});
+    const nlohmann::json j = {{"layout", layout.name()},
+                              {"old_dynamics", layout.old_dynamics()},
+                              {"horizon", a.options.horizon},
+                              {"seed", a.options.seed},
+                              {"episodes_per_order", a.options.episodes},
+                              {"orders", orders},
+                              {"sparse_return", StatJson(sr)},
+                              {"deliveries", StatJson(sd)}};
+    std::printf("%s\n", j.dump().c_str());
     return 0;
   }
   std::printf("%s (%s dynamics), horizon %d, %d episodes per seat order, seed %llu\n",

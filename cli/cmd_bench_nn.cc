@@ -13,6 +13,7 @@
 #include "agents/nn/optim.h"
 #include "agents/policy.h"
 #include "cli/commands.h"
+#include "cli/files.h"
 #include "game/check.h"
 #include "game/encodings.h"
 #include "game/thread_pool.h"
@@ -72,14 +73,8 @@ std::string RunTorch(const NnArgs& a, int width, int height) {
   std::string cmd = "/usr/bin/python3 " + std::string(GOAT_TOOLS_DIR) + "/bench_torch.py --threads " + std::to_string(a.threads) +
                     " --width " + std::to_string(width) + " --height " + std::to_string(height) +
                     " --seconds " + std::to_string(a.seconds) + " 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return "";
-  std::string out;
-  char buf[4096];
-  while (fgets(buf, sizeof buf, p)) out += buf;
-  int rc = pclose(p);
-  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
-  return rc == 0 && !out.empty() && out[0] == '{' ? out : "";
+  const nlohmann::json j = RunJsonTool(cmd);
+  return j.is_null() ? "" : j.dump();
 }
 
 int RunBenchNn(const NnArgs& a) {

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/files.h"
 #include "game/check.h"
 #include "training/config.h"
 #include "training/self_play.h"
@@ -36,14 +37,7 @@ nlohmann::json Torch(const training::TrainConfig& c, int threads, int width, int
                           std::to_string(c.recurrent ? 1 : 0) + " --epochs " + std::to_string(c.ppo_epochs) +
                           " --minibatches " + std::to_string(c.minibatches) + " --chunk " +
                           std::to_string(c.chunk_length) + " 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return nullptr;
-  std::string out;
-  char buf[4096];
-  while (fgets(buf, sizeof buf, p)) out += buf;
-  const int rc = pclose(p);
-  nlohmann::json j = nlohmann::json::parse(out, nullptr, false);
-  return rc == 0 && j.is_object() ? j : nlohmann::json(nullptr);
+  return RunJsonTool(cmd);
 }
 
 nlohmann::json Measure(const std::string& preset, int envs, const BenchTrainArgs& a) {

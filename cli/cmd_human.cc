@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.h"
+#include "cli/files.h"
 #include "game/check.h"
 #include "training/human_data.h"
 
@@ -50,15 +51,9 @@ int RunImport(const ImportArgs& a) {
     }
   }
   namespace fs = std::filesystem;
-  const fs::path out = a.out, tmp = a.out + ".tmp";
+  const fs::path out = a.out;
   if (out.has_parent_path()) fs::create_directories(out.parent_path());
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    f << lines;
-    f.flush();
-    if (!f) throw InputError("cannot write " + tmp.string());
-  }
-  fs::rename(tmp, out);
+  WriteAtomic(out, lines);
   nlohmann::json summary = {{"out", a.out},          {"trials", report.size()},
                             {"steps", steps},        {"verified_steps", verified},
                             {"mismatched_steps", mismatched}, {"trials_report", report}};

@@ -12,6 +12,7 @@
 
 #include "agents/eval.h"
 #include "cli/commands.h"
+#include "cli/files.h"
 #include "game/check.h"
 #include "training/bc.h"
 #include "training/config.h"
@@ -34,24 +35,6 @@ struct TrainArgs {
   int threads = 0;
   std::string partner;  // bcrl: the frozen partner's checkpoint
 };
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-void WriteAtomic(const fs::path& path, const std::string& text) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out << text;
-    out.flush();
-    if (!out) throw InputError("cannot write " + tmp.string());
-  }
-  fs::rename(tmp, path);
-}
 
 int RunTrainSp(const TrainArgs& a) {
   if (a.out.empty()) throw InputError("--out: a run directory is required");
@@ -110,11 +93,7 @@ int RunTrainSp(const TrainArgs& a) {
   auto save = [&]() {
     char name[32];
     std::snprintf(name, sizeof name, "it_%06lld", static_cast<long long>(trainer.iteration()));
-    const fs::path dir = ckpts / name, tmp = ckpts / (std::string(name) + ".tmp");
-    fs::remove_all(tmp);
-    trainer.SaveState(tmp.string());
-    fs::remove_all(dir);
-    fs::rename(tmp, dir);
+    ReplaceDirectory(ckpts / name, [&](const std::string& tmp) { trainer.SaveState(tmp); });
     WriteAtomic(ckpts / "latest", std::string(name) + "\n");
   };
   while (trainer.iteration() < stop) {
@@ -220,17 +199,14 @@ int RunTrainBc(const BcArgs& a) {
                            {"last", nlohmann::json::parse(res.last.Json())}};
   auto save = [&](agents::ActorNetwork& actor, const std::string& name) {
     agents::CheckpointConfig c = actor.config();
-    const fs::path dir = run / "checkpoints" / name, tmp = run / "checkpoints" / (name + ".tmp");
-    fs::remove_all(tmp);
     agents::ActorNetwork copy([&] {
       c.metrics_json = result.dump();
       c.steps = static_cast<int64_t>(res.train_samples);
       return c;
     }());
     copy.module().LoadState(actor.module().State());
-    agents::SaveCheckpoint(tmp.string(), copy);
-    fs::remove_all(dir);
-    fs::rename(tmp, dir);
+    ReplaceDirectory(run / "checkpoints" / name,
+                     [&](const std::string& tmp) { agents::SaveCheckpoint(tmp, copy); });
   };
   save(*res.best_actor, "best");
   save(*res.last_actor, "final");

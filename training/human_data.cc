@@ -52,6 +52,30 @@ int ActionFromValue(const Value& v, const std::string& where) {
 
 std::string Scalar(const json& j) { return j.is_string() ? j.get<std::string>() : j.dump(); }
 
+// The same document as the engine's literal Value, converted in place (no second parse).
+Value ToValue(const json& j) {
+  switch (j.type()) {
+    case json::value_t::boolean: return Value::Bool(j.get<bool>());
+    case json::value_t::number_integer: return Value::Int(j.get<int64_t>());
+    case json::value_t::number_unsigned: return Value::Int(static_cast<int64_t>(j.get<uint64_t>()));
+    case json::value_t::number_float: return Value::Float(j.get<double>());
+    case json::value_t::string: return Value::String(j.get<std::string>());
+    case json::value_t::array: {
+      Value::List l;
+      l.reserve(j.size());
+      for (const json& e : j) l.push_back(ToValue(e));
+      return Value::MakeList(std::move(l));
+    }
+    case json::value_t::object: {
+      Value::Dict d;
+      d.reserve(j.size());
+      for (const auto& [k, e] : j.items()) d.emplace_back(k, ToValue(e));
+      return Value::MakeDict(std::move(d));
+    }
+    default: return Value::Null();
+  }
+}
+
 // A state cell, with errors prefixed by where it came from.
 ov::State ReadState(const ov::Layout& L, const Value& v, const std::string& where) {
   try {
@@ -91,14 +115,14 @@ std::vector<HumanTrial> ReadJsonl(const std::string& path, const std::string& te
     ++lineno;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::string where = path + ":" + std::to_string(lineno);
-    json g = json::parse(line, nullptr, false);
+    const json g = json::parse(line, nullptr, false);
     if (g.is_discarded() || !g.is_object()) throw InputError(where + ": not a JSON object");
     for (const char* k : {"states", "joint_actions"})
       if (!g.contains(k) || !g[k].is_array()) throw InputError(where + ": missing list \"" + k + "\"");
     HumanTrial t;
     t.source = path;
     t.trial_id = g.contains("trial_id") ? Scalar(g["trial_id"]) : std::to_string(lineno);
-    t.study_layout = g.value("layout_name", std::string());
+    if (const auto it = g.find("layout_name"); it != g.end() && it->is_string()) t.study_layout = it->get<std::string>();
     t.layout = !o.layout.empty() ? o.layout
                : g.contains("engine_layout_name") ? g["engine_layout_name"].get<std::string>()
                                                   : EngineLayoutName(t.study_layout);
@@ -118,8 +142,8 @@ std::vector<HumanTrial> ReadJsonl(const std::string& path, const std::string& te
     const ov::Layout L = LoadLayout(t.layout, file_old.value_or(true));
     for (size_t k = 0; k < n; ++k) {
       const std::string w = where + ": states[" + std::to_string(k) + "]";
-      t.states.push_back(ReadState(L, ParseLiteral(g["states"][k].dump(), Syntax::kJson, w), w));
-      const Value ja = ParseLiteral(g["joint_actions"][k].dump(), Syntax::kJson, w);
+      t.states.push_back(ReadState(L, ToValue(g["states"][k]), w));
+      const Value ja = ToValue(g["joint_actions"][k]);
       if (!ja.is_list() || ja.as_list().size() != 2)
         throw InputError(where + ": joint_actions[" + std::to_string(k) + "] is not a pair");
       const std::string wa = where + ": joint_actions[" + std::to_string(k) + "]";
