@@ -319,7 +319,7 @@ void Game::OnWake(TimePoint now) {
     }
     if (now < next_tick_) return;
     if (++lockstep_timeouts_ >= 3) {
-      End("bot_timeout", now);
+      End("bot_timeout");
       return;
     }
     DoStep(now, 0);  // missing bot actions are STAY
@@ -507,13 +507,11 @@ void Game::Finish(const std::string& reason, const Viewer* leaver) {
   if (on_over) on_over(*this);
 }
 
-void Game::End(const std::string& reason, TimePoint now) {
-  (void)now;
+void Game::End(const std::string& reason) {
   Finish(reason, nullptr);
 }
 
-bool Game::RemoveViewer(const Viewer* viewer, bool send_left, TimePoint now) {
-  (void)now;
+bool Game::RemoveViewer(const Viewer* viewer, bool send_left) {
   auto it = std::find_if(viewers_.begin(), viewers_.end(),
                          [&](const ViewerEntry& e) { return e.viewer.get() == viewer; });
   if (it == viewers_.end()) return false;

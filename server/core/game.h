@@ -111,9 +111,9 @@ class Game {
   void OnWake(TimePoint now);
   // A connection left or dropped: a player's departure ends the game (`left` to it if it asked,
   // `partner_left` to the others); a spectator is just removed. Returns true if it was in the game.
-  bool RemoveViewer(const Viewer* viewer, bool send_left, TimePoint now);
+  bool RemoveViewer(const Viewer* viewer, bool send_left);
   // Ends the game now with `reason` (e.g. "server_shutdown", "aborted").
-  void End(const std::string& reason, TimePoint now);
+  void End(const std::string& reason);
   bool HasViewer(const Viewer* viewer) const;
   int num_viewers() const { return static_cast<int>(viewers_.size()); }
 

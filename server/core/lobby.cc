@@ -198,7 +198,6 @@ void Lobby::Run(const std::shared_ptr<LiveGame>& live, std::function<void(Game&)
       live->open_for_join = !live->over && live->game->waiting_for_players();
     }
     if (!live->over) live->host->Arm(live->game->NextWake());
-    (void)clock_;
   });
 }
 
@@ -208,7 +207,7 @@ void Lobby::EndAll(const std::string& reason) {
     std::lock_guard<std::mutex> lock(mu_);
     for (auto& [id, live] : games_) all.push_back(live);
   }
-  for (auto& live : all) Run(live, [this, reason](Game& g) { g.End(reason, clock_()); });
+  for (auto& live : all) Run(live, [this, reason](Game& g) { g.End(reason); });
 }
 
 size_t Lobby::num_games() const {

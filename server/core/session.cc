@@ -167,7 +167,6 @@ void Session::Handle(const ClientMessage& m) {
   }
   auto conn = connection_.lock();
   if (!conn) return;
-  const TimePoint now = lobby_.now();
   switch (m.type) {
     case MsgType::kHello:
       Countable(ErrorCode::kBadMessage, "hello was already received", m.id);
@@ -258,7 +257,7 @@ void Session::Handle(const ClientMessage& m) {
         return;
       }
       Connection* self = conn.get();
-      lobby_.Run(live, [lb = &lobby_, self](Game& g) { g.RemoveViewer(self, true, lb->now()); });
+      lobby_.Run(live, [self](Game& g) { g.RemoveViewer(self, true); });
       game_.reset();
       return;
     }
@@ -288,7 +287,6 @@ void Session::Handle(const ClientMessage& m) {
     case MsgType::kClientEvent:
       return;  // recorded with study trials; free play keeps nothing
   }
-  (void)now;
 }
 
 void Session::OnClosed() {
@@ -300,7 +298,7 @@ void Session::OnClosed() {
   auto conn = connection_.lock();
   const Viewer* self = conn.get();
   if (!self) return;
-  lobby_.Run(live, [lb = &lobby_, self, conn](Game& g) { g.RemoveViewer(self, false, lb->now()); });
+  lobby_.Run(live, [self, conn](Game& g) { g.RemoveViewer(self, false); });
 }
 
 }  // namespace goat::server

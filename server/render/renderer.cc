@@ -100,7 +100,7 @@ std::string Renderer::SoupFrame(const std::string& status, int onions, int tomat
   return "soup_" + status + "_tomato_" + std::to_string(tomatoes) + "_onion_" + std::to_string(onions);
 }
 
-std::string Renderer::ChefBodyFrame(const ov::Layout&, const ov::Player& p, const ov::State&) {
+std::string Renderer::ChefBodyFrame(const ov::Player& p) {
   std::string dir = kDirNames[p.dir];
   switch (p.held.kind) {
     case ov::ObjKind::kNone: return dir;
@@ -127,7 +127,7 @@ cv::Mat Renderer::RenderGrid(const ov::Layout& L, const ov::State& s, int tile,
   }
   for (int i = 0; i < s.num_players; ++i) {
     const ov::Player& p = s.players[i];
-    Blit(grid, chefs_, ChefBodyFrame(L, p, s), p.x * kUnscaled, p.y * kUnscaled);
+    Blit(grid, chefs_, ChefBodyFrame(p), p.x * kUnscaled, p.y * kUnscaled);
     const std::string& hat = hats.empty() ? std::string("blue") : hats[i % hats.size()];
     Blit(grid, chefs_, std::string(kDirNames[p.dir]) + "-" + hat + "hat", p.x * kUnscaled, p.y * kUnscaled);
   }

@@ -35,8 +35,7 @@ class Renderer {
                                          double time_left);
 
   // Frame names (exposed for tests): chef body, object/soup frame at a cell.
-  static std::string ChefBodyFrame(const overcooked::Layout& layout, const overcooked::Player& p,
-                                   const overcooked::State& s);
+  static std::string ChefBodyFrame(const overcooked::Player& p);
   static std::string SoupFrame(const std::string& status, int onions, int tomatoes);
 
  private:

@@ -268,7 +268,7 @@ TEST(ServerGame, PlayerLeavingEndsTheGameForEveryone) {
   f.game->AddSpectator(spectator);
   f.game->Start(f.t0);
   f.game->OnWake(f.T(3150));
-  EXPECT_TRUE(f.game->RemoveViewer(f.viewer.get(), true, f.T(3200)));
+  EXPECT_TRUE(f.game->RemoveViewer(f.viewer.get(), true));
   EXPECT_TRUE(f.game->over());
   EXPECT_EQ(f.viewer->Of("game_over")[0]["reason"], "left");
   EXPECT_EQ(spectator->Of("game_over")[0]["reason"], "partner_left");

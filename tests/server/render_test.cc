@@ -47,18 +47,18 @@ TEST(Render, FrameNames) {
   for (int d = 0; d < 4; ++d) {
     ov::Player p = s.players[0];
     p.dir = static_cast<uint8_t>(d);
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), dirs[d]);
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), dirs[d]);
     p.held = ov::Object::Item(ov::ObjKind::kOnion, p.pos());
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), std::string(dirs[d]) + "-onion");
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), std::string(dirs[d]) + "-onion");
     p.held = ov::Object::Item(ov::ObjKind::kTomato, p.pos());
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), std::string(dirs[d]) + "-tomato");
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), std::string(dirs[d]) + "-tomato");
     p.held = ov::Object::Item(ov::ObjKind::kDish, p.pos());
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), std::string(dirs[d]) + "-dish");
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), std::string(dirs[d]) + "-dish");
     p.held = ov::Object::Item(ov::ObjKind::kSoup, p.pos());
     p.held.AddIngredient(ov::ObjKind::kTomato);
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), std::string(dirs[d]) + "-soup-tomato");
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), std::string(dirs[d]) + "-soup-tomato");
     p.held.AddIngredient(ov::ObjKind::kOnion);  // mixed soups look like onion soup
-    EXPECT_EQ(Renderer::ChefBodyFrame(L, p, s), std::string(dirs[d]) + "-soup-onion");
+    EXPECT_EQ(Renderer::ChefBodyFrame(p), std::string(dirs[d]) + "-soup-onion");
   }
 }
 
