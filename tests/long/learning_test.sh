@@ -6,7 +6,7 @@
 # Usage: learning_test.sh GOAT [DATA_DIR]; GOAT_LONG_LAYOUTS="cramped_room:150 ..." to choose.
 set -uo pipefail
 if [[ "${GOAT_LONG_TESTS:-0}" != 1 ]]; then
-  echo "skipped: set GOAT_LONG_TESTS=1 to run the learning checks (about 2-3 hours on 2 cores)"
+  echo "skipped: set GOAT_LONG_TESTS=1 to run the learning checks (about 1.5 hours on 2 cores)"
   exit 77
 fi
 goat="$1"
