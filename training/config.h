@@ -30,7 +30,8 @@ struct TrainConfig {
   double adam_eps = 1e-5, weight_decay = 0;
   double clip = 0.2;
   double value_clip = 0.2;
-  double entropy_coef = 0.01;
+  double entropy_coef = 0.01;   // at the start
+  double entropy_final = 0.01;  // linearly to this at env_steps (= entropy_coef: constant)
   double huber_delta = 10;
   double max_grad_norm = 10;
   double gamma = 0.99, gae_lambda = 0.95;

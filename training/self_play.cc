@@ -35,7 +35,8 @@ void SliceRows(const nn::Tensor& src, int64_t first, int64_t count, nn::Tensor& 
 
 std::string IterationStats::Json() const {
   nlohmann::json j = {{"iteration", iteration},         {"env_steps", env_steps},
-                      {"shaping_factor", shaping_factor}, {"sparse_return", sparse_return},
+                      {"shaping_factor", shaping_factor}, {"entropy_coef", entropy_coef},
+                      {"sparse_return", sparse_return},
                       {"shaped_return", shaped_return}, {"deliveries", deliveries},
                       {"policy_loss", policy_loss},     {"value_loss", value_loss},
                       {"entropy", entropy},             {"ratio", ratio},
@@ -341,7 +342,7 @@ void SelfPlayTrainer::Update(Rng& rng, IterationStats& st) {
           sh.d_out.Resize({static_cast<int>(rows), 6});
           PolicyLossStats s = PolicyLoss(static_cast<int>(rows), 6, out.data(), actions_.data() + first,
                                          logp_.data() + first, adv_.data() + first, static_cast<float>(config_.clip),
-                                         static_cast<float>(config_.entropy_coef), sh.d_out.data());
+                                         static_cast<float>(st.entropy_coef), sh.d_out.data());
           for (int64_t j = 0; j < sh.d_out.size(); ++j) sh.d_out.data()[j] *= static_cast<float>(scale);
           actor.BackwardSequence(sh.d_out);
           sh.pl += s.policy_loss * scale_all;
@@ -389,6 +390,9 @@ void SelfPlayTrainer::Update(Rng& rng, IterationStats& st) {
 
 IterationStats SelfPlayTrainer::Iterate() {
   IterationStats st;
+  // The entropy coefficient moves linearly from entropy_coef to entropy_final over env_steps.
+  const double progress = std::min(1.0, static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
+  st.entropy_coef = config_.entropy_coef + (config_.entropy_final - config_.entropy_coef) * progress;
   Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
   const auto t0 = Clock::now();
   Rollout(rng, st);

@@ -24,6 +24,7 @@ struct IterationStats {
   int64_t iteration = 0;      // 1-based, after this iteration
   int64_t env_steps = 0;      // cumulative
   double shaping_factor = 0;  // f at the start of the iteration
+  double entropy_coef = 0;    // the entropy bonus's coefficient in this iteration's update
   double sparse_return = 0;   // mean team sparse return per episode
   double shaped_return = 0;   // mean per-seat shaped return per episode (before f)
   double deliveries = 0;      // mean soups per episode

@@ -177,6 +177,7 @@ TEST(Presets, BundledOnesParseAndBadOnesNameTheKey) {
       {R"({"conv_channels": [16, 32]})", "conv_channels"},
       {R"({"chunk_length": 7})", "chunk_length"},
       {R"({"lr_actor": "fast"})", "lr_actor"},
+      {R"({"entropy_final": -1})", "entropy_final"},
   };
   for (const auto& b : bad) {
     try {

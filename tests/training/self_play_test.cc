@@ -91,6 +91,19 @@ TEST(SelfPlay, UpdateChangesThePolicyAndReportsSaneStatistics) {
   EXPECT_NEAR(s2.shaping_factor, 1.0 - 60.0 / 1000.0, 1e-12);
 }
 
+TEST(SelfPlay, EntropyCoefficientMovesLinearlyToItsFinalValue) {
+  TrainConfig c = Tiny(false);
+  c.env_steps = 240;  // 4 iterations of 3 envs x 20 steps
+  c.entropy_coef = 0.05;
+  c.entropy_final = 0.01;
+  SelfPlayTrainer t(c, "cramped_room", 1);
+  for (double want : {0.05, 0.04, 0.03, 0.02, 0.01}) EXPECT_NEAR(t.Iterate().entropy_coef, want, 1e-12);
+  EXPECT_NEAR(t.Iterate().entropy_coef, 0.01, 1e-12);  // past env_steps it stays at the final value
+  // Without entropy_final in a preset the coefficient is constant.
+  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03})", "p").entropy_final, 0.03);
+  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03, "entropy_final": 0})", "p").entropy_final, 0.0);
+}
+
 }  // namespace
 }  // namespace goat::training
 
