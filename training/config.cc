@@ -58,7 +58,6 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
     if (!v.is_boolean()) Fail(source, k, "must be true or false");
     return v.get<bool>();
   };
-  bool entropy_final_set = false;
   for (const auto& [k, v] : j.items()) {
     if (k == "description") {
       if (!v.is_string()) Fail(source, k, "must be a string");
@@ -106,7 +105,6 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.entropy_coef = num(k, v, 0, 10);
     } else if (k == "entropy_final") {
       c.entropy_final = num(k, v, 0, 10);
-      entropy_final_set = true;
     } else if (k == "huber_delta") {
       c.huber_delta = num(k, v, 1e-6, 1e6);
     } else if (k == "max_grad_norm") {
@@ -131,7 +129,6 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       Fail(source, k, "unknown key");
     }
   }
-  if (!entropy_final_set) c.entropy_final = c.entropy_coef;
   if (c.episode_length % c.chunk_length != 0)
     Fail(source, "chunk_length", "must divide episode_length (" + std::to_string(c.episode_length) + ")");
   return c;
@@ -178,7 +175,6 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"clip", c.clip},
             {"value_clip", c.value_clip},
             {"entropy_coef", c.entropy_coef},
-            {"entropy_final", c.entropy_final},
             {"huber_delta", c.huber_delta},
             {"max_grad_norm", c.max_grad_norm},
             {"gamma", c.gamma},
@@ -189,7 +185,13 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"eval_interval", c.eval_interval},
             {"eval_episodes", c.eval_episodes},
             {"threads", c.threads}};
+  if (c.entropy_final) j["entropy_final"] = *c.entropy_final;
   return j.dump(2);
+}
+
+double TrainConfig::EntropyCoefAt(double progress) const {
+  const double end = entropy_final.value_or(entropy_coef);
+  return entropy_coef + (end - entropy_coef) * std::clamp(progress, 0.0, 1.0);
 }
 
 }  // namespace goat::training

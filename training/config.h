@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,8 +31,8 @@ struct TrainConfig {
   double adam_eps = 1e-5, weight_decay = 0;
   double clip = 0.2;
   double value_clip = 0.2;
-  double entropy_coef = 0.01;   // at the start
-  double entropy_final = 0.01;  // linearly to this at env_steps (= entropy_coef: constant)
+  double entropy_coef = 0.01;              // at the start
+  std::optional<double> entropy_final;     // linearly to this at env_steps; unset: constant
   double huber_delta = 10;
   double max_grad_norm = 10;
   double gamma = 0.99, gae_lambda = 0.95;
@@ -42,6 +43,9 @@ struct TrainConfig {
   int eval_interval = 25;        // iterations
   int eval_episodes = 48;
   int threads = 2;
+
+  // The entropy bonus's coefficient at `progress` = env steps done / env_steps (clamped to [0, 1]).
+  double EntropyCoefAt(double progress) const;
 };
 
 // Names of the bundled presets.

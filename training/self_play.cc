@@ -390,9 +390,7 @@ void SelfPlayTrainer::Update(Rng& rng, IterationStats& st) {
 
 IterationStats SelfPlayTrainer::Iterate() {
   IterationStats st;
-  // The entropy coefficient moves linearly from entropy_coef to entropy_final over env_steps.
-  const double progress = std::min(1.0, static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
-  st.entropy_coef = config_.entropy_coef + (config_.entropy_final - config_.entropy_coef) * progress;
+  st.entropy_coef = config_.EntropyCoefAt(static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
   Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
   const auto t0 = Clock::now();
   Rollout(rng, st);

@@ -99,9 +99,17 @@ TEST(SelfPlay, EntropyCoefficientMovesLinearlyToItsFinalValue) {
   SelfPlayTrainer t(c, "cramped_room", 1);
   for (double want : {0.05, 0.04, 0.03, 0.02, 0.01}) EXPECT_NEAR(t.Iterate().entropy_coef, want, 1e-12);
   EXPECT_NEAR(t.Iterate().entropy_coef, 0.01, 1e-12);  // past env_steps it stays at the final value
-  // Without entropy_final in a preset the coefficient is constant.
-  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03})", "p").entropy_final, 0.03);
-  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03, "entropy_final": 0})", "p").entropy_final, 0.0);
+  // Without entropy_final (in a preset or in C++) the coefficient is constant.
+  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03})", "p").EntropyCoefAt(1.0), 0.03);
+  EXPECT_EQ(ParseTrainConfig(R"({"entropy_coef": 0.03, "entropy_final": 0})", "p").EntropyCoefAt(1.0), 0.0);
+  TrainConfig constant = Tiny(false);
+  constant.entropy_coef = 0.07;
+  SelfPlayTrainer t2(constant, "cramped_room", 1);
+  EXPECT_NEAR(t2.Iterate().entropy_coef, 0.07, 1e-12);
+  EXPECT_NEAR(t2.Iterate().entropy_coef, 0.07, 1e-12);
+  // The run directory's config keeps the schedule (or its absence) through a round trip.
+  EXPECT_FALSE(ParseTrainConfig(TrainConfigJson(constant), "p").entropy_final.has_value());
+  EXPECT_EQ(ParseTrainConfig(TrainConfigJson(c), "p").entropy_final, 0.01);
 }
 
 }  // namespace
