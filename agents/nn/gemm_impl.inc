@@ -112,11 +112,6 @@ void GOAT_GEMM_NAME(bool ta, bool tb, int m, int n, int k, const float* A, const
   if (ta && !tb && int64_t{m} * n <= kSmallOperand) {
     for (int p = 0; p < k || p == 0; p += kKBlock) {
       const int kb = std::min(kKBlock, k - p);
-      // The block of B is contiguous, but the strips read it 16 columns at a time: ask for the
-      // next block line by line in order so it streams in while this one is computed.
-      const char* next = reinterpret_cast<const char*>(B + int64_t{p + kb} * n);
-      const int64_t bytes = int64_t{std::min(kKBlock, k - p - kb)} * n * 4;
-      for (int64_t off = 0; off < bytes; off += 64) __builtin_prefetch(next + off, 0, 2);
       DirectColumnsOuter(m, n, kb, A + int64_t{p} * m, 1, m, B + int64_t{p} * n, C, acc || p > 0);
     }
     return;
