@@ -15,16 +15,6 @@ namespace {
 
 const int kFont = cv::FONT_HERSHEY_SIMPLEX;
 
-std::string Number(double v) {
-  char buf[32];
-  const double a = std::fabs(v);
-  if (a >= 1e6) std::snprintf(buf, sizeof buf, "%.2gM", v / 1e6);
-  else if (a >= 1e4) std::snprintf(buf, sizeof buf, "%.0fk", v / 1e3);
-  else if (a >= 100 || v == std::floor(v)) std::snprintf(buf, sizeof buf, "%.0f", v);
-  else std::snprintf(buf, sizeof buf, "%.3g", v);
-  return buf;
-}
-
 void Text(cv::Mat& img, const std::string& s, cv::Point p, double scale, const cv::Scalar& color, int thick = 1) {
   cv::putText(img, s, p, kFont, scale, color, thick, cv::LINE_AA);
 }
@@ -61,11 +51,18 @@ void DrawPanel(cv::Mat& img, const Panel& p) {
   y1 += pad;
   auto px = [&](double x) { return plot.x + static_cast<int>(std::lround((x - x0) / (x1 - x0) * plot.width)); };
   auto py = [&](double y) { return plot.y + plot.height - static_cast<int>(std::lround((y - y0) / (y1 - y0) * plot.height)); };
-  for (int k = 0; k <= 4; ++k) {
-    const double yv = y0 + (y1 - y0) * k / 4, xv = x0 + (x1 - x0) * k / 4;
-    cv::line(img, {plot.x, py(yv)}, {plot.x + plot.width, py(yv)}, cv::Scalar(225, 225, 225), 1);
-    Text(img, Number(yv), {4, py(yv) + 4}, 0.38, {60, 60, 60});
-    Text(img, Number(xv), {px(xv) - 14, plot.y + plot.height + 16}, 0.38, {60, 60, 60});
+  const Ticks yt = NiceTicks(y0, y1), xt = NiceTicks(x0, x1);
+  for (size_t k = 0; k < yt.values.size(); ++k) {
+    cv::line(img, {plot.x, py(yt.values[k])}, {plot.x + plot.width, py(yt.values[k])}, cv::Scalar(225, 225, 225), 1);
+    const std::string& label = yt.labels[k];
+    const int w = cv::getTextSize(label, kFont, 0.38, 1, nullptr).width;
+    Text(img, label, {plot.x - 6 - w, py(yt.values[k]) + 4}, 0.38, {60, 60, 60});
+  }
+  for (size_t k = 0; k < xt.values.size(); ++k) {
+    const std::string& label = xt.labels[k];
+    const int w = cv::getTextSize(label, kFont, 0.38, 1, nullptr).width;
+    cv::line(img, {px(xt.values[k]), plot.y + plot.height}, {px(xt.values[k]), plot.y + plot.height + 4}, cv::Scalar(0, 0, 0), 1);
+    Text(img, label, {px(xt.values[k]) - w / 2, plot.y + plot.height + 17}, 0.38, {60, 60, 60});
   }
   Text(img, p.x_label, {plot.x + plot.width / 2 - 30, H - 8}, 0.42, {0, 0, 0});
   int legend_y = plot.y + 16;
@@ -96,6 +93,30 @@ void Write(const std::string& path, const cv::Mat& img) {
 }
 
 }  // namespace
+
+Ticks NiceTicks(double lo, double hi, int intervals) {
+  GOAT_CHECK(lo <= hi && std::isfinite(lo) && std::isfinite(hi) && intervals > 0, "NiceTicks: bad range");
+  Ticks t;
+  if (hi == lo) hi = lo + 1;
+  // The step is 1, 2 or 5 times a power of ten, closest to an even split into `intervals`.
+  const double raw = (hi - lo) / intervals, mag = std::pow(10.0, std::floor(std::log10(raw)));
+  const double f = raw / mag;
+  t.step = (f < 1.5 ? 1 : f < 3 ? 2 : f < 7 ? 5 : 10) * mag;
+  // Labels in k or M when the largest value is that big; as many decimals as the step needs.
+  const double top = std::max(std::fabs(lo), std::fabs(hi));
+  const double unit = top >= 1e6 ? 1e6 : top >= 1e4 ? 1e3 : 1;
+  const char* suffix = unit == 1e6 ? "M" : unit == 1e3 ? "k" : "";
+  const int decimals = std::clamp(static_cast<int>(-std::floor(std::log10(t.step / unit) + 1e-9)), 0, 12);
+  for (double k = std::ceil(lo / t.step - 1e-9); k * t.step <= hi + 1e-9 * t.step; k += 1) {
+    const double v = k == 0 ? 0.0 : k * t.step;  // never "-0"
+    char buf[40];
+    if (v == 0) std::snprintf(buf, sizeof buf, "0");
+    else std::snprintf(buf, sizeof buf, "%.*f%s", decimals, v / unit, suffix);
+    t.values.push_back(v);
+    t.labels.emplace_back(buf);
+  }
+  return t;
+}
 
 void WriteLineCharts(const std::string& path, const std::vector<Panel>& panels, int columns, int width,
                      int height) {

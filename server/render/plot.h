@@ -17,6 +17,15 @@ struct Panel {
   std::vector<Series> series;
 };
 
+// Axis ticks inside [lo, hi]: a step of 1, 2 or 5 × 10^k giving about `intervals` intervals, and
+// labels with the decimals that step needs, in k or M for large values ("0", "500k", "1.5M").
+struct Ticks {
+  double step = 0;
+  std::vector<double> values;
+  std::vector<std::string> labels;
+};
+Ticks NiceTicks(double lo, double hi, int intervals = 5);
+
 // Panels in a grid of `columns`, each `width`×`height` pixels; throws InputError when the file
 // cannot be written.
 void WriteLineCharts(const std::string& path, const std::vector<Panel>& panels, int columns = 2,

@@ -10,6 +10,7 @@
 #include "game/state_json.h"
 #include "game/check.h"
 #include "server/core/config.h"
+#include "server/render/plot.h"
 #include "server/render/renderer.h"
 #include "server/render/replay.h"
 
@@ -175,6 +176,23 @@ TEST(Render, ReplayToFramesAndVideo) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("bad.jsonl:1"), std::string::npos) << e.what();
   }
+}
+
+TEST(Plot, NiceTicksAreRoundAndLabelledWithTheirUnit) {
+  using goat::render::NiceTicks;
+  const auto x = NiceTicks(12800, 2508800);  // env steps of a fast run
+  EXPECT_DOUBLE_EQ(x.step, 500000);
+  EXPECT_EQ(x.labels, (std::vector<std::string>{"0.5M", "1.0M", "1.5M", "2.0M", "2.5M"}));
+  const auto y = NiceTicks(-5.53, 116);  // a return curve with its padding
+  EXPECT_DOUBLE_EQ(y.step, 20);
+  EXPECT_EQ(y.labels, (std::vector<std::string>{"0", "20", "40", "60", "80", "100"}));
+  const auto loss = NiceTicks(-0.0122, -0.0014);
+  EXPECT_EQ(loss.labels, (std::vector<std::string>{"-0.012", "-0.010", "-0.008", "-0.006", "-0.004", "-0.002"}));
+  const auto k = NiceTicks(0, 40000, 4);
+  EXPECT_EQ(k.labels, (std::vector<std::string>{"0", "10k", "20k", "30k", "40k"}));
+  EXPECT_EQ(NiceTicks(-1, 1, 4).labels, (std::vector<std::string>{"-1.0", "-0.5", "0", "0.5", "1.0"}));
+  EXPECT_NEAR(NiceTicks(3, 3).values.front(), 3, 1e-12);  // an empty range still gets ticks
+  EXPECT_DEATH(NiceTicks(1, 0), "bad range");  // a caller bug, not input
 }
 
 }  // namespace
