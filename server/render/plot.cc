@@ -108,9 +108,9 @@ Ticks NiceTicks(double lo, double hi, int intervals) {
   const char* suffix = unit == 1e6 ? "M" : unit == 1e3 ? "k" : "";
   const int decimals = std::clamp(static_cast<int>(-std::floor(std::log10(t.step / unit) + 1e-9)), 0, 12);
   for (double k = std::ceil(lo / t.step - 1e-9); k * t.step <= hi + 1e-9 * t.step; k += 1) {
-    const double v = k == 0 ? 0.0 : k * t.step;  // never "-0"
+    const double v = k * t.step;
     char buf[40];
-    if (v == 0) std::snprintf(buf, sizeof buf, "0");
+    if (v == 0) std::snprintf(buf, sizeof buf, "0");  // also for -0
     else std::snprintf(buf, sizeof buf, "%.*f%s", decimals, v / unit, suffix);
     t.values.push_back(v);
     t.labels.emplace_back(buf);
