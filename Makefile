@@ -33,14 +33,18 @@ all: build
 deps:
 	$(call install_missing,$(DEB_PACKAGES))
 
-# The browser test's npm package (playwright-core, pinned by tests/e2e/package-lock.json).
+# The browser test's npm package (playwright-core, pinned by tests/e2e/package-lock.json to a
+# release whose engines accept Debian 12's Node.js 18; tests/e2e/.npmrc makes EBADENGINE an error).
+# Reinstalled whenever node_modules holds another version than the lock file pins.
 # Node.js and npm come from Debian only when the machine has none (a NodeSource nodejs ships its
 # own npm, which Debian's npm package would conflict with).
 e2e-deps: deps
 	$(call install_missing,$(TEST_DEB_PACKAGES))
 	@command -v npm >/dev/null || { SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm; }
-	@[ -d tests/e2e/node_modules/playwright-core ] || (cd tests/e2e && npm ci --no-audit --no-fund)
+	@cd tests/e2e && want="$$(sed -n 's/.*"playwright-core": "\(.*\)".*/\1/p' package.json)"; \
+	  have="$$(sed -n 's/^  "version": "\(.*\)",$$/\1/p' node_modules/playwright-core/package.json 2>/dev/null)"; \
+	  [ -n "$$want" ] && [ "$$want" = "$$have" ] || npm ci --no-audit --no-fund
 
 configure: deps
 	cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=$(BUILD_TYPE)
