@@ -1,0 +1,125 @@
+// Numbers pinned across restructurings: tiny self-play and BC+RL runs must end with the very
+// weights recorded in tests/data/golden/training_digests.json (one digest per GEMM kernel, since
+// the kernels sum in different orders). The digests were recorded from the trainer as it was
+// before the training platform (rollout / buffer / mappo / run) replaced SelfPlayTrainer; a
+// change that alters any number of these runs must say so and record new digests on purpose:
+//   GOAT_WRITE_DIGESTS=1 GOAT_GEMM=<kernel> build/tests/training_unit_tests --gtest_filter='Digest*'
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "agents/nn/gemm.h"
+#include "tests/support/data.h"
+#include "training/self_play.h"
+
+namespace goat::training {
+namespace {
+
+TrainConfig Tiny(bool recurrent, int threads) {
+  TrainConfig c;
+  c.envs = 3;
+  c.episode_length = 20;
+  c.chunk_length = 10;
+  c.ppo_epochs = 2;
+  c.conv_channels = {4, 8, 4};
+  c.hidden = 16;
+  c.recurrent = recurrent;
+  c.threads = threads;
+  c.shaping_horizon = 1000;
+  return c;
+}
+
+uint64_t Fnv(uint64_t h, const void* p, size_t n) {
+  const auto* b = static_cast<const unsigned char*>(p);
+  for (size_t i = 0; i < n; ++i) h = (h ^ b[i]) * 1099511628211ull;
+  return h;
+}
+
+std::string Hex(uint64_t h) {
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+std::shared_ptr<agents::ActorNetwork> Partner(bool mlp) {
+  agents::CheckpointConfig pc;
+  pc.layout = "cramped_room";
+  pc.width = 5;
+  pc.height = 4;
+  pc.old_dynamics = true;
+  pc.hidden = 16;
+  if (mlp) {
+    pc.type = "mlp";
+    pc.observation = "featurize";
+    pc.channels = 96;
+  } else {
+    pc.type = "recurrent";
+    pc.conv = {4, 8, 4};
+  }
+  auto p = std::make_shared<agents::ActorNetwork>(pc);
+  Rng r(mlp ? 3 : 4);
+  p->Init(r);
+  return p;
+}
+
+// Runs one pinned case for two iterations; the digest covers actor and critic parameters and the
+// rollouts' sparse returns.
+std::string RunCase(const std::string& name, int threads) {
+  TrainConfig c = Tiny(name.find("rnn") != std::string::npos, threads);
+  std::shared_ptr<agents::ActorNetwork> partner;
+  uint64_t seed = 7;
+  if (name == "sp_ff_mb3_random_start_bonus") {
+    c.episode_length = 40;
+    c.minibatches = 3;
+    c.random_start = true;
+    c.placement_bonus = 5;
+    c.entropy_final = 0.001;
+    c.env_steps = 240;
+    seed = 11;
+  } else if (name == "bcrl_mlp_partner") {
+    partner = Partner(true);
+    seed = 9;
+  } else if (name == "bcrl_rnn_partner_rnn") {
+    partner = Partner(false);
+    seed = 10;
+  }
+  SelfPlayTrainer t(c, "cramped_room", seed, partner);
+  uint64_t h = 1469598103934665603ull;
+  for (int i = 0; i < 2; ++i) {
+    const double r = t.Iterate().sparse_return;
+    h = Fnv(h, &r, sizeof r);
+  }
+  for (auto& [k, p] : t.actor().module().Parameters()) h = Fnv(h, p->value.data(), sizeof(float) * p->value.size());
+  for (auto& [k, p] : t.critic().Parameters()) h = Fnv(h, p->value.data(), sizeof(float) * p->value.size());
+  return Hex(h);
+}
+
+const char* kCases[] = {"sp_ff", "sp_rnn", "sp_ff_mb3_random_start_bonus", "bcrl_mlp_partner",
+                        "bcrl_rnn_partner_rnn"};
+
+std::string GoldenPath() { return goat::testing::DataPath("golden/training_digests.json"); }
+
+TEST(Digest, TinyRunsEndWithTheRecordedWeightsOnAnyThreadCount) {
+  const std::string kernel = nn::GemmKernel();
+  if (std::getenv("GOAT_WRITE_DIGESTS")) {
+    nlohmann::json all = nlohmann::json::object();
+    if (std::filesystem::exists(GoldenPath())) all = nlohmann::json::parse(std::ifstream(GoldenPath()));
+    for (const char* name : kCases) all[kernel][name] = RunCase(name, 1);
+    std::ofstream(GoldenPath()) << all.dump(2) << "\n";
+    GTEST_SKIP() << "wrote digests for kernel " << kernel << " to " << GoldenPath();
+  }
+  const nlohmann::json all = nlohmann::json::parse(std::ifstream(GoldenPath()));
+  ASSERT_TRUE(all.contains(kernel)) << "no digests recorded for GEMM kernel " << kernel;
+  for (const char* name : kCases)
+    for (int threads : {1, 2})
+      EXPECT_EQ(RunCase(name, threads), all[kernel][name].get<std::string>()) << name << ", " << threads << " threads";
+}
+
+}  // namespace
+}  // namespace goat::training
