@@ -40,6 +40,9 @@ class ActorNetwork {
  public:
   explicit ActorNetwork(const CheckpointConfig& c);
   const CheckpointConfig& config() const { return c_; }
+  // What a checkpoint records about training (the architecture stays fixed).
+  void set_steps(int64_t steps) { c_.steps = steps; }
+  void set_metrics_json(std::string metrics) { c_.metrics_json = std::move(metrics); }
   nn::Module& module();
   RecurrentNet* recurrent() { return rnn_.get(); }
   MlpPolicy* mlp() { return mlp_.get(); }

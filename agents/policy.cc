@@ -283,6 +283,37 @@ const Tensor& LatentRecurrentActor::ForwardSequence(const Tensor& obs, const Ten
   return t_[13];
 }
 
+void LatentRecurrentActor::Step(const Tensor& obs, const Tensor& side, Tensor& h, const float* masks,
+                                Tensor& out) {
+  const int B = obs.dim(0), H = hidden_;
+  GOAT_CHECK(side.dim(0) == B && h.size() == static_cast<int64_t>(B) * H,
+             "LatentRecurrentActor::Step: batch shapes");
+  const Tensor& phi = trunk_.Forward(obs);
+  side1_.Forward(side, t_[0]);
+  sr1_.Forward(t_[0], t_[1]);
+  side2_.Forward(t_[1], t_[2]);
+  sr2_.Forward(t_[2], t_[3]);
+  side_ln_.Forward(t_[3], t_[4]);
+  Tensor& cat = t_[5];
+  cat.Resize({B, 2 * H});
+  for (int n = 0; n < B; ++n) {
+    std::copy(phi.data() + static_cast<int64_t>(n) * H, phi.data() + static_cast<int64_t>(n + 1) * H,
+              cat.data() + static_cast<int64_t>(n) * 2 * H);
+    std::copy(t_[4].data() + static_cast<int64_t>(n) * H, t_[4].data() + static_cast<int64_t>(n + 1) * H,
+              cat.data() + static_cast<int64_t>(n) * 2 * H + H);
+  }
+  fuse_.Forward(cat, t_[6]);
+  fr_.Forward(t_[6], t_[7]);
+  fuse_ln_.Forward(t_[7], t_[8]);
+  if (masks)
+    for (int b = 0; b < B; ++b)
+      if (masks[b] == 0.f) std::fill(h.data() + static_cast<int64_t>(b) * H, h.data() + static_cast<int64_t>(b + 1) * H, 0.f);
+  gru_.Step(t_[8], h, hl_);
+  std::copy(hl_.data(), hl_.data() + hl_.size(), h.data());
+  gru_ln_.Forward(hl_, t_[12]);
+  head_.Forward(t_[12], out);
+}
+
 void LatentRecurrentActor::BackwardSequence(const Tensor& d_out) {
   const int H = hidden_, N = d_out.dim(0), B = N / T_;
   head_.Backward(d_out, &d_[12]);

@@ -95,6 +95,11 @@ class LatentRecurrentActor : public nn::Module {
   const nn::Tensor& ForwardSequence(const nn::Tensor& obs, const nn::Tensor& side, int T,
                                     const float* masks);
   void BackwardSequence(const nn::Tensor& d_out);
+  // One inference step with explicit recurrent state: obs [B, X, Y, C], side [B, side_dim], h
+  // [B, hidden] (zeroed first where masks[b] == 0, then advanced) → out [B, outputs]. Reuses the
+  // forward caches, so it must not fall between ForwardSequence and BackwardSequence.
+  void Step(const nn::Tensor& obs, const nn::Tensor& side, nn::Tensor& h, const float* masks,
+            nn::Tensor& out);
   int hidden() const { return hidden_; }
 
  private:

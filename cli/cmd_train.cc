@@ -17,6 +17,7 @@
 #include "training/bc.h"
 #include "training/config.h"
 #include "training/human_data.h"
+#include "training/run.h"
 #include "training/self_play.h"
 
 namespace goat::cli {
@@ -38,110 +39,48 @@ struct TrainArgs {
 
 int RunTrainSp(const TrainArgs& a) {
   if (a.out.empty()) throw InputError("--out: a run directory is required");
-  const fs::path run = a.out;
-  const fs::path ckpts = run / "checkpoints";
-  training::TrainConfig cfg;
-  std::string layout = a.layout;
-  uint64_t seed = a.seed;
-  std::string partner = a.partner;
-  if (a.resume) {
-    if (!fs::exists(run / "run.json")) throw InputError("--resume: " + run.string() + " has no run.json");
-    nlohmann::json r = nlohmann::json::parse(ReadAll((run / "run.json").string()), nullptr, false);
-    if (r.is_discarded()) throw InputError((run / "run.json").string() + ": not valid JSON");
-    cfg = training::ParseTrainConfig(r["config"].dump(), (run / "run.json").string());
-    layout = r["layout"].get<std::string>();
-    seed = r["seed"].get<uint64_t>();
-    partner = r.value("partner", std::string());
-  } else {
-    if (fs::exists(run / "run.json"))
-      throw InputError(run.string() + " already holds a run; use --resume or another --out");
-    cfg = training::LoadTrainConfig(a.preset);
-    fs::create_directories(ckpts);
-    std::shared_ptr<agents::ActorNetwork> check = partner.empty() ? nullptr : agents::LoadCheckpoint(partner);
-    nlohmann::json r = {{"command", partner.empty() ? "train sp" : "train bcrl"}, {"layout", layout}, {"seed", seed},
+  const fs::path dir = a.out;
+  const bool bcrl = !a.partner.empty() || (a.resume && fs::exists(dir / "run.json") &&
+                                           nlohmann::json::parse(ReadAll((dir / "run.json").string()), nullptr, false)
+                                                   .value("partner", std::string()) != "");
+  training::RunDirectory run = [&] {
+    if (a.resume) return training::RunDirectory::Open(dir);
+    const training::TrainConfig cfg = training::LoadTrainConfig(a.preset);
+    if (!a.partner.empty()) agents::LoadCheckpoint(a.partner);  // a bad partner fails before the run exists
+    nlohmann::json r = {{"command", bcrl ? "train bcrl" : "train sp"}, {"layout", a.layout}, {"seed", a.seed},
                         {"preset", a.preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
-    if (!partner.empty()) r["partner"] = fs::absolute(partner).string();
-    WriteAtomic(run / "run.json", r.dump(2) + "\n");
-  }
+    if (bcrl) r["partner"] = fs::absolute(a.partner).string();
+    return training::RunDirectory::Create(dir, r);
+  }();
+  training::TrainConfig cfg = run.config();
   if (a.threads > 0) cfg.threads = a.threads;
-  std::shared_ptr<agents::ActorNetwork> partner_net;
-  if (!partner.empty()) partner_net = agents::LoadCheckpoint(partner);
-  training::SelfPlayTrainer trainer(cfg, layout, seed, partner_net);
-  // Resume from the newest complete checkpoint; metrics past it are dropped (they are redone).
-  if (a.resume && fs::exists(ckpts / "latest")) {
-    std::string name = ReadAll((ckpts / "latest").string());
-    while (!name.empty() && (name.back() == '\n' || name.back() == ' ')) name.pop_back();
-    trainer.LoadState((ckpts / name).string());
-    std::stringstream kept;
-    std::istringstream lines(ReadAll((run / "metrics.jsonl").string()));
-    std::string line;
-    while (std::getline(lines, line)) {
-      nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
-      if (!j.is_discarded() && j.value("iteration", int64_t{0}) <= trainer.iteration()) kept << line << "\n";
-    }
-    WriteAtomic(run / "metrics.jsonl", kept.str());
-    std::fprintf(stderr, "resuming %s from iteration %lld (%lld env steps)\n", run.c_str(),
-                 static_cast<long long>(trainer.iteration()), static_cast<long long>(trainer.env_steps()));
+  const std::string layout = run.info()["layout"].get<std::string>();
+  const uint64_t seed = run.info()["seed"].get<uint64_t>();
+  std::unique_ptr<training::Trainer> trainer;
+  training::DriveOptions o;
+  o.iterations = a.iterations;
+  o.resume = a.resume;
+  o.tty = isatty(STDERR_FILENO);
+  o.log = [](const std::string& line) { std::fputs(line.c_str(), stderr); };
+  if (bcrl) {
+    const std::string partner = run.info()["partner"].get<std::string>();
+    auto partner_policy =
+        std::make_shared<training::NetworkPartner>(std::shared_ptr<agents::ActorNetwork>(agents::LoadCheckpoint(partner)),
+                                                   "partner");
+    training::PoolOptions po;
+    po.algorithm = "bcrl";
+    po.id_planes = cfg.policy_id_planes;
+    trainer = std::make_unique<training::PoolTrainer>(cfg, layout, seed,
+                                                      std::vector<std::shared_ptr<training::PartnerPolicy>>{partner_policy}, po);
+    o.eval_partners = {{"partner", partner_policy}};
+  } else {
+    trainer = std::make_unique<training::SelfPlayTrainer>(cfg, layout, seed);
+    o.eval_partners = {{"self", nullptr}};
   }
-  const int64_t per_iter = static_cast<int64_t>(cfg.envs) * cfg.episode_length;
-  const int64_t total_iters = (cfg.env_steps + per_iter - 1) / per_iter;
-  const int64_t stop = a.iterations > 0 ? std::min(total_iters, trainer.iteration() + a.iterations) : total_iters;
-  std::ofstream metrics(run / "metrics.jsonl", std::ios::app);
-  const bool tty = isatty(STDERR_FILENO);
-  const auto start = std::chrono::steady_clock::now();
-  const int64_t start_iter = trainer.iteration();
-  auto save = [&]() {
-    char name[32];
-    std::snprintf(name, sizeof name, "it_%06lld", static_cast<long long>(trainer.iteration()));
-    ReplaceDirectory(ckpts / name, [&](const std::string& tmp) { trainer.SaveState(tmp); });
-    WriteAtomic(ckpts / "latest", std::string(name) + "\n");
-  };
-  while (trainer.iteration() < stop) {
-    training::IterationStats s = trainer.Iterate();
-    metrics << s.Json() << "\n";
-    metrics.flush();
-    const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    const double sps = static_cast<double>((trainer.iteration() - start_iter) * per_iter) / el;
-    const double eta = static_cast<double>((stop - trainer.iteration()) * per_iter) / std::max(sps, 1e-9);
-    if (tty || trainer.iteration() % cfg.log_interval == 0 || trainer.iteration() == stop)
-      std::fprintf(stderr, "%sit %lld/%lld  steps %lld  %.0f steps/s  ETA %.0f s  return %.1f  entropy %.2f%s",
-                   tty ? "\r" : "", static_cast<long long>(trainer.iteration()),
-                   static_cast<long long>(stop), static_cast<long long>(trainer.env_steps()), sps, eta,
-                   s.sparse_return, s.entropy, tty ? "   " : "\n");
-    const bool eval = cfg.eval_episodes > 0 &&
-                      (trainer.iteration() % cfg.eval_interval == 0 || trainer.iteration() == total_iters);
-    if (trainer.iteration() % cfg.checkpoint_interval == 0 || trainer.iteration() == stop || eval) save();
-    if (eval) {
-      // Evaluation (algorithms §2.9): the checkpoint with its partner (itself in self-play), both
-      // seats, stochastic actions, full episodes; one metrics line of its own.
-      char name[32];
-      std::snprintf(name, sizeof name, "it_%06lld", static_cast<long long>(trainer.iteration()));
-      const std::string ckpt = (ckpts / name).string();
-      agents::EvalOptions eo;
-      eo.episodes = std::max(1, (cfg.eval_episodes + 1) / 2);
-      eo.horizon = cfg.episode_length;
-      eo.seed = seed + static_cast<uint64_t>(trainer.iteration());
-      eo.threads = cfg.threads;
-      agents::EvalResult er = agents::Evaluate(trainer.layout(), ckpt, partner.empty() ? ckpt : partner, eo);
-      std::vector<double> all;
-      for (const auto& o : er.orders) all.insert(all.end(), o.returns.begin(), o.returns.end());
-      const agents::Summary sm = agents::Summarize(all);
-      nlohmann::json ej = {{"iteration", trainer.iteration()},
-                           {"env_steps", trainer.env_steps()},
-                           {"eval_partner", partner.empty() ? "self" : partner},
-                           {"eval_episodes", sm.n},
-                           {"eval_sparse_return", sm.mean},
-                           {"eval_stderr", sm.stderr_}};
-      metrics << ej.dump() << "\n";
-      metrics.flush();
-      std::fprintf(stderr, "%seval at it %lld: return %.1f ± %.1f over %d episodes\n", tty ? "\r" : "",
-                   static_cast<long long>(trainer.iteration()), sm.mean, sm.stderr_, sm.n);
-    }
-  }
-  if (tty) std::fprintf(stderr, "\n");
-  std::printf("{\"run\":\"%s\",\"iterations\":%lld,\"env_steps\":%lld,\"checkpoint\":\"%s\"}\n", run.c_str(),
-              static_cast<long long>(trainer.iteration()), static_cast<long long>(trainer.env_steps()),
-              (ckpts / ReadAll((ckpts / "latest").string()).substr(0, 9)).c_str());
+  const training::DriveResult res = training::Drive(run, *trainer, o);
+  nlohmann::json out = {{"run", dir.string()}, {"iterations", res.iteration}, {"env_steps", res.env_steps},
+                        {"checkpoint", res.checkpoint}};
+  std::printf("%s\n", out.dump().c_str());
   return 0;
 }
 

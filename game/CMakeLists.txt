@@ -18,6 +18,7 @@ goat_add_library(goat_game
     encodings.cc
     state_json.cc
     env.cc
+    files.cc
     thread_pool.cc
     cmg.cc
     crg.cc

@@ -70,9 +70,11 @@ void EnvBatch::Observe(int env, const BatchBuffers& out) const {
               out.featurize + static_cast<size_t>(env) * n * spec_.featurize_per_player);
 }
 
-void EnvBatch::Reset(const BatchBuffers& out) {
+void EnvBatch::Reset(const BatchBuffers& out, const State* starts) {
+  if (starts)
+    for (int e = 0; e < spec_.num_envs; ++e) ValidateState(layout_, starts[e]);
   for (int e = 0; e < spec_.num_envs; ++e) {
-    states_[e] = layout_.start_state();
+    states_[e] = starts ? starts[e] : layout_.start_state();
     episode_sparse_[e] = 0;
     Observe(e, out);
     if (out.done) out.done[e] = 0;

@@ -76,7 +76,9 @@ class EnvBatch {
            FeatureMode mode = FeatureMode::kDefault);
 
   const BatchSpec& spec() const { return spec_; }
-  void Reset(const BatchBuffers& out);
+  // Starts every environment anew: from starts[e] when given (num_envs states, validated), else
+  // from the layout's start state.
+  void Reset(const BatchBuffers& out, const State* starts = nullptr);
   // actions: uint8[num_envs][num_players], each 0..5 (checked).
   void Step(const uint8_t* actions, const BatchBuffers& out);
   const State& state(int env) const { return states_[env]; }

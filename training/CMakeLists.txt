@@ -3,6 +3,13 @@ goat_add_library(goat_training
   SOURCES
     ppo.cc
     config.cc
+    buffer.cc
+    partners.cc
+    rollout.cc
+    mappo.cc
+    trainer.cc
+    evaluation.cc
+    run.cc
     self_play.cc
     cmg.cc
     human_data.cc

@@ -115,6 +115,8 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.gae_lambda = num(k, v, 0, 1);
     } else if (k == "value_norm") {
       c.value_norm = boolean(k, v);
+    } else if (k == "policy_id_planes") {
+      c.policy_id_planes = boolean(k, v);
     } else if (k == "log_interval") {
       c.log_interval = static_cast<int>(integer(k, v, 1, 1000000));
     } else if (k == "checkpoint_interval") {
@@ -180,6 +182,7 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"gamma", c.gamma},
             {"gae_lambda", c.gae_lambda},
             {"value_norm", c.value_norm},
+            {"policy_id_planes", c.policy_id_planes},
             {"log_interval", c.log_interval},
             {"checkpoint_interval", c.checkpoint_interval},
             {"eval_interval", c.eval_interval},

@@ -37,6 +37,9 @@ struct TrainConfig {
   double max_grad_norm = 10;
   double gamma = 0.99, gae_lambda = 0.95;
   bool value_norm = true;
+  // Pool training (§2.1.1): the critic sees each seat's policy id as a constant plane ((k+1)/n for
+  // pool member k of n, −1 for the learner): 54 input planes instead of 52.
+  bool policy_id_planes = true;
   // Bookkeeping.
   int log_interval = 10;         // iterations
   int checkpoint_interval = 25;  // iterations

@@ -89,7 +89,19 @@ std::string RunCase(const std::string& name, int threads) {
     partner = Partner(false);
     seed = 10;
   }
-  SelfPlayTrainer t(c, "cramped_room", seed, partner);
+  std::unique_ptr<MappoTrainer> trainer;
+  if (partner) {
+    // BC+RL as it was before policy-id planes existed: a pool of one, 52 critic planes.
+    PoolOptions po;
+    po.algorithm = "bcrl";
+    po.id_planes = false;
+    trainer = std::make_unique<PoolTrainer>(
+        c, "cramped_room", seed,
+        std::vector<std::shared_ptr<PartnerPolicy>>{std::make_shared<NetworkPartner>(partner, "partner")}, po);
+  } else {
+    trainer = std::make_unique<SelfPlayTrainer>(c, "cramped_room", seed);
+  }
+  MappoTrainer& t = *trainer;
   uint64_t h = 1469598103934665603ull;
   for (int i = 0; i < 2; ++i) {
     const double r = t.Iterate().sparse_return;

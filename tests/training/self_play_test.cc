@@ -35,7 +35,7 @@ std::string Deterministic(const IterationStats& s) {
   return j.dump();
 }
 
-std::vector<float> Params(SelfPlayTrainer& t) {
+std::vector<float> Params(MappoTrainer& t) {
   std::vector<float> out;
   for (auto& [name, p] : t.actor().module().Parameters())
     out.insert(out.end(), p->value.data(), p->value.data() + p->value.size());
@@ -169,7 +169,10 @@ TEST(SelfPlay, FrozenPartnerStaysFrozenAndTheLearnerTrains) {
   Rng r(3);
   partner->Init(r);
   const auto before = partner->module().State();
-  SelfPlayTrainer t(Tiny(false), "cramped_room", 9, partner);
+  PoolOptions po;
+  po.algorithm = "bcrl";
+  auto pool = std::vector<std::shared_ptr<PartnerPolicy>>{std::make_shared<NetworkPartner>(partner, "bc")};
+  PoolTrainer t(Tiny(false), "cramped_room", 9, pool, po);
   const std::vector<float> p0 = Params(t);
   IterationStats s = t.Iterate();
   EXPECT_EQ(t.env_steps(), 3 * 20);
@@ -181,8 +184,9 @@ TEST(SelfPlay, FrozenPartnerStaysFrozenAndTheLearnerTrains) {
         << name;
   EXPECT_EQ(t.actor().config().algorithm, "bcrl");
   pc.layout = "asymmetric_advantages";
-  EXPECT_THROW(SelfPlayTrainer(Tiny(false), "cramped_room", 9, std::make_shared<agents::ActorNetwork>(pc)),
-               InputError);
+  auto other = std::vector<std::shared_ptr<PartnerPolicy>>{
+      std::make_shared<NetworkPartner>(std::make_shared<agents::ActorNetwork>(pc), "bc")};
+  EXPECT_THROW(PoolTrainer(Tiny(false), "cramped_room", 9, other, po), InputError);
 }
 
 }  // namespace

@@ -1,0 +1,151 @@
+#include "training/trainer.h"
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "agents/nn/safetensors.h"
+#include "game/check.h"
+#include "game/encodings.h"
+
+namespace goat::training {
+namespace ov = goat::overcooked;
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+}  // namespace
+
+std::string IterationStats::Json() const {
+  nlohmann::json j = {{"iteration", iteration},         {"env_steps", env_steps},
+                      {"shaping_factor", shaping_factor}, {"entropy_coef", entropy_coef},
+                      {"sparse_return", sparse_return}, {"shaped_return", shaped_return},
+                      {"deliveries", deliveries},       {"policy_loss", policy_loss},
+                      {"value_loss", value_loss},       {"entropy", entropy},
+                      {"ratio", ratio},                 {"clip_fraction", clip_fraction},
+                      {"actor_grad_norm", actor_grad_norm}, {"critic_grad_norm", critic_grad_norm},
+                      {"rollout_s", rollout_s},         {"inference_s", inference_s},
+                      {"update_s", update_s}};
+  for (auto it = extra.begin(); it != extra.end(); ++it) j[it.key()] = it.value();
+  return j.dump();
+}
+
+agents::CheckpointConfig LearnerConfig(const TrainConfig& config, const ov::Layout& layout,
+                                       const std::string& algorithm, uint64_t seed) {
+  agents::CheckpointConfig ac;
+  ac.type = config.recurrent ? "recurrent" : "feedforward";
+  ac.width = layout.width();
+  ac.height = layout.height();
+  ac.hidden = config.hidden;
+  if (config.conv_channels.size() != 3) throw InputError("conv_channels: three widths are needed");
+  ac.conv = {config.conv_channels[0], config.conv_channels[1], config.conv_channels[2]};
+  ac.layout = layout.name();
+  ac.old_dynamics = config.old_dynamics;
+  ac.horizon = config.episode_length;
+  ac.algorithm = algorithm;
+  ac.seed = static_cast<int64_t>(seed);
+  return ac;
+}
+
+MappoTrainer::MappoTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed,
+                           const std::string& algorithm, int critic_channels)
+    : config_(config),
+      layout_(ov::Layout::Load(layout, ov::LayoutOptions{config.old_dynamics})),
+      seed_(seed) {
+  if (layout_.num_players() != 2) throw InputError("MAPPO training needs a two-player layout");
+  if (config.episode_length % config.chunk_length != 0)
+    throw InputError("episode_length must be a multiple of chunk_length");
+  pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
+  mappo_ = std::make_unique<Mappo>(config, LearnerConfig(config, layout_, algorithm, seed), critic_channels, seed,
+                                   pool_.get());
+  engine_ = std::make_unique<RolloutEngine>(layout_, config.envs, config.episode_length, pool_.get());
+}
+
+IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& partners,
+                                         const std::vector<float>& id_planes,
+                                         const std::function<EpisodePlan(Rng&)>& plan_fn) {
+  IterationStats st;
+  st.entropy_coef = config_.EntropyCoefAt(static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
+  Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
+  const auto t0 = Clock::now();
+  const EpisodePlan plan = plan_fn(rng);
+  RolloutOptions ro;
+  ro.shaping_factor = std::max(0.0, 1.0 - static_cast<double>(env_steps_) / config_.shaping_horizon);
+  ro.placement_bonus = config_.placement_bonus;
+  ro.id_planes = id_planes;
+  ro.chunk_length = config_.chunk_length;
+  ro.recurrent = config_.recurrent;
+  st.shaping_factor = ro.shaping_factor;
+  const LearnerNets nets = mappo_->nets();
+  last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
+  double sparse = 0, shaped = 0, deliveries = 0;
+  int learner_seats = 0;
+  for (const EnvOutcome& o : last_.envs) {
+    sparse += o.sparse;
+    deliveries += o.deliveries;
+    for (int s = 0; s < 2; ++s)
+      if (o.seats[s] == kLearner) {
+        shaped += o.shaped[s];
+        ++learner_seats;
+      }
+  }
+  const double E = static_cast<double>(last_.envs.size());
+  st.sparse_return = sparse / E;
+  st.shaped_return = learner_seats ? shaped / learner_seats : 0;
+  st.deliveries = deliveries / E;
+  st.inference_s = last_.inference_s;
+  env_steps_ += last_.env_steps;
+  st.rollout_s = Since(t0);
+  const auto t1 = Clock::now();
+  Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
+  mappo_->ComputeAdvantages(buffer_);
+  const MappoStats ms = mappo_->Update({UpdateTerm{&buffer_, 0, 1.0}}, st.entropy_coef, update_rng);
+  st.policy_loss = ms.policy_loss;
+  st.value_loss = ms.value_loss;
+  st.entropy = ms.entropy;
+  st.ratio = ms.ratio;
+  st.clip_fraction = ms.clip_fraction;
+  st.actor_grad_norm = ms.actor_grad_norm;
+  st.critic_grad_norm = ms.critic_grad_norm;
+  st.update_s = Since(t1);
+  ++iteration_;
+  st.iteration = iteration_;
+  st.env_steps = env_steps_;
+  return st;
+}
+
+void MappoTrainer::SaveState(const std::string& dir) {
+  std::filesystem::create_directories(dir);
+  mappo_->actor().set_steps(env_steps_);
+  agents::SaveCheckpoint(dir, mappo_->actor());
+  nn::WriteSafetensors(dir + "/trainer.safetensors", mappo_->State(), {});
+  nlohmann::json norms = nlohmann::json::array();
+  for (const auto& n : mappo_->ValueNormState()) norms.push_back({n[0], n[1], n[2]});
+  nlohmann::json j = {{"iteration", iteration_}, {"env_steps", env_steps_}, {"seed", seed_},
+                      {"value_norm", norms[0]},  {"value_norms", norms},    {"extra", ExtraState()}};
+  std::ofstream out(dir + "/trainer.json");
+  out << j.dump(2) << "\n";
+  if (!out) throw InputError("cannot write " + dir + "/trainer.json");
+}
+
+void MappoTrainer::LoadState(const std::string& dir) {
+  auto loaded = agents::LoadCheckpoint(dir);
+  mappo_->actor().module().LoadState(loaded->module().State());
+  std::ifstream in(dir + "/trainer.json");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  nlohmann::json j = nlohmann::json::parse(ss.str(), nullptr, false);
+  if (j.is_discarded() || !j.contains("iteration")) throw InputError(dir + "/trainer.json: not a trainer state");
+  std::vector<std::array<double, 3>> norms;
+  const nlohmann::json& nj = j.contains("value_norms") ? j["value_norms"] : nlohmann::json::array({j["value_norm"]});
+  for (const auto& n : nj) norms.push_back({n[0].get<double>(), n[1].get<double>(), n[2].get<double>()});
+  nn::SafetensorsFile f = nn::ReadSafetensors(dir + "/trainer.safetensors");
+  mappo_->LoadState(f.tensors, norms);
+  iteration_ = j["iteration"].get<int64_t>();
+  env_steps_ = j["env_steps"].get<int64_t>();
+  mappo_->actor().set_steps(env_steps_);
+  if (j.contains("extra")) LoadExtraState(j["extra"]);
+}
+
+}  // namespace goat::training

@@ -1,0 +1,103 @@
+// What a run drives: a Trainer iterates (one rollout + one update), saves and loads its whole
+// state, and exposes the policy it trains. MappoTrainer is the shared base of the MAPPO
+// algorithms (self-play, pools, BC+RL, and the population and latent methods built on them): it
+// owns the layout, the thread pool, the rollout engine, the MAPPO updater and one buffer, and
+// saves them in one checkpoint directory:
+//   model.safetensors + config.json   the actor (an ordinary agent checkpoint; config.json's
+//                                     "steps" is the env steps it was trained for)
+//   trainer.safetensors               critics and optimiser moments
+//   trainer.json                      iteration, env steps, seed, value normalisers, extra state
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "agents/checkpoint.h"
+#include "game/overcooked.h"
+#include "game/thread_pool.h"
+#include "training/buffer.h"
+#include "training/config.h"
+#include "training/mappo.h"
+#include "training/rollout.h"
+
+namespace goat::training {
+
+struct IterationStats {
+  int64_t iteration = 0;      // 1-based, after this iteration
+  int64_t env_steps = 0;      // cumulative, counted in the budget
+  double shaping_factor = 0;  // f at the start of the iteration
+  double entropy_coef = 0;    // the entropy bonus's coefficient in this iteration's update
+  double sparse_return = 0;   // mean team sparse return per episode
+  double shaped_return = 0;   // mean per-seat shaped return of the learner's seats (before f)
+  double deliveries = 0;      // mean soups delivered per episode (delivery events)
+  double policy_loss = 0, value_loss = 0, entropy = 0, ratio = 0, clip_fraction = 0;
+  double actor_grad_norm = 0, critic_grad_norm = 0;
+  double rollout_s = 0, inference_s = 0, update_s = 0;
+  nlohmann::json extra = nlohmann::json::object();  // algorithm-specific figures
+  std::string Json() const;
+};
+
+class Trainer {
+ public:
+  virtual ~Trainer() = default;
+  virtual IterationStats Iterate() = 0;
+  virtual int64_t iteration() const = 0;
+  virtual int64_t env_steps() const = 0;
+  virtual const TrainConfig& config() const = 0;
+  virtual const overcooked::Layout& layout() const = 0;
+  virtual uint64_t seed() const = 0;
+  // The policy being trained (read between iterations, e.g. for evaluation).
+  virtual agents::ActorNetwork& policy() = 0;
+  virtual void SaveState(const std::string& dir) = 0;
+  virtual void LoadState(const std::string& dir) = 0;
+};
+
+class MappoTrainer : public Trainer {
+ public:
+  // critic_channels: 52, or 54 with policy-id planes.
+  MappoTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed, const std::string& algorithm,
+               int critic_channels);
+
+  int64_t iteration() const override { return iteration_; }
+  int64_t env_steps() const override { return env_steps_; }
+  const TrainConfig& config() const override { return config_; }
+  const overcooked::Layout& layout() const override { return layout_; }
+  uint64_t seed() const override { return seed_; }
+  agents::ActorNetwork& policy() override { return mappo_->actor(); }
+  agents::ActorNetwork& actor() { return mappo_->actor(); }
+  agents::RecurrentNet& critic() { return mappo_->critic(); }
+  Mappo& mappo() { return *mappo_; }
+  const TrajectoryBuffer& buffer() const { return buffer_; }
+  // The last rollout's per-environment outcomes (seats, returns, deliveries).
+  const RolloutResult& last_rollout() const { return last_; }
+  void SaveState(const std::string& dir) override;
+  void LoadState(const std::string& dir) override;
+
+ protected:
+  // One iteration around a plan: rollout with the learner, advantages, update, counters.
+  IterationStats IterateWith(const std::vector<PartnerPolicy*>& partners, const std::vector<float>& id_planes,
+                             const std::function<EpisodePlan(Rng&)>& plan);
+  // Extra state an algorithm keeps in trainer.json.
+  virtual nlohmann::json ExtraState() const { return nlohmann::json::object(); }
+  virtual void LoadExtraState(const nlohmann::json&) {}
+
+  TrainConfig config_;
+  overcooked::Layout layout_;
+  uint64_t seed_;
+  std::unique_ptr<ThreadPool> pool_;
+  std::unique_ptr<Mappo> mappo_;
+  std::unique_ptr<RolloutEngine> engine_;
+  TrajectoryBuffer buffer_;
+  RolloutResult last_;
+  int64_t iteration_ = 0;
+  int64_t env_steps_ = 0;
+};
+
+// The actor checkpoint config a MAPPO trainer builds for a layout.
+agents::CheckpointConfig LearnerConfig(const TrainConfig& config, const overcooked::Layout& layout,
+                                       const std::string& algorithm, uint64_t seed);
+
+}  // namespace goat::training
