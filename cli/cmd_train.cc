@@ -28,7 +28,7 @@ namespace fs = std::filesystem;
 
 struct TrainArgs {
   std::string layout = "cramped_room";
-  std::string preset = "fast";
+  std::string preset;  // default: fast_sp (sp), fast (bcrl)
   uint64_t seed = 1;
   std::string out;
   bool resume = false;
@@ -45,10 +45,11 @@ int RunTrainSp(const TrainArgs& a) {
                                                    .value("partner", std::string()) != "");
   training::RunDirectory run = [&] {
     if (a.resume) return training::RunDirectory::Open(dir);
-    const training::TrainConfig cfg = training::LoadTrainConfig(a.preset);
+    const std::string preset = !a.preset.empty() ? a.preset : bcrl ? "fast" : "fast_sp";
+    const training::TrainConfig cfg = training::LoadTrainConfig(preset);
     if (!a.partner.empty()) agents::LoadCheckpoint(a.partner);  // a bad partner fails before the run exists
     nlohmann::json r = {{"command", bcrl ? "train bcrl" : "train sp"}, {"layout", a.layout}, {"seed", a.seed},
-                        {"preset", a.preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
+                        {"preset", preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
     if (bcrl) r["partner"] = fs::absolute(a.partner).string();
     return training::RunDirectory::Create(dir, r);
   }();
@@ -164,8 +165,9 @@ Runner RegisterTrain(CLI::App& app) {
   CLI::App* sp = sub->add_subcommand(
       "sp", "Self-play: one policy in both seats; writes run.json, metrics.jsonl and checkpoints/ under --out");
   sp->add_option("--layout", args->layout, "layout (bundled name)")->capture_default_str();
-  sp->add_option("--preset", args->preset, "preset name (training/presets: fast, paper) or JSON file")
-      ->capture_default_str();
+  sp->add_option("--preset", args->preset,
+                 "preset name (training/presets: fast_sp, paper_sp, smoke_sp, fast_selfplay, ...) or JSON file; "
+                 "default fast_sp");
   sp->add_option("--seed", args->seed, "run seed")->capture_default_str();
   sp->add_option("--out", args->out, "run directory, e.g. runs/sp_cramped")->required();
   sp->add_flag("--resume", args->resume, "continue the run in --out from its newest checkpoint");
@@ -178,7 +180,7 @@ Runner RegisterTrain(CLI::App& app) {
               "learner seat drawn per episode");
   rl->add_option("--layout", bcrl_args->layout, "layout (bundled name)")->capture_default_str();
   rl->add_option("--partner", bcrl_args->partner, "the frozen partner's checkpoint directory")->required();
-  rl->add_option("--preset", bcrl_args->preset, "preset name (fast, paper) or JSON file")->capture_default_str();
+  rl->add_option("--preset", bcrl_args->preset, "preset name (fast, paper, smoke, ...) or JSON file; default fast");
   rl->add_option("--seed", bcrl_args->seed, "run seed")->capture_default_str();
   rl->add_option("--out", bcrl_args->out, "run directory, e.g. runs/bcrl_cc")->required();
   rl->add_flag("--resume", bcrl_args->resume, "continue the run in --out from its newest checkpoint");

@@ -153,6 +153,7 @@ RolloutResult RolloutEngine::Run(const EpisodePlan& plan, const std::vector<Part
 
   RolloutResult res;
   res.envs.resize(E);
+  if (opt.record_actions) res.actions.reserve(static_cast<size_t>(T) * E * 2);
   for (int e = 0; e < E; ++e) res.envs[e].seats = plan.seats[e];
   const int hidden = learner && learner->actor ? learner->actor->config().hidden : 0;
   nn::Tensor h_a({std::max(N, 1), std::max(hidden, 1)}), h_c({std::max(N, 1), std::max(hidden, 1)});
@@ -253,6 +254,7 @@ RolloutResult RolloutEngine::Run(const EpisodePlan& plan, const std::vector<Part
         joint[static_cast<size_t>(col_env[n]) * 2 + col_seat[n]] = static_cast<uint8_t>(a);
       }
     }
+    if (opt.record_actions) res.actions.insert(res.actions.end(), joint.begin(), joint.end());
     batch_.Step(joint.data(), out);
     for (int e = 0; e < E; ++e) {
       EnvOutcome& o = res.envs[e];

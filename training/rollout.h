@@ -49,6 +49,7 @@ struct RolloutOptions {
   std::vector<float> id_planes;
   int chunk_length = 10;
   bool recurrent = true;  // the learner keeps chunk-start hidden states
+  bool record_actions = false;  // keep every joint action (RolloutResult::actions)
 };
 
 struct EnvOutcome {
@@ -62,6 +63,9 @@ struct RolloutResult {
   std::vector<EnvOutcome> envs;
   double inference_s = 0;  // learner and partner networks
   int64_t env_steps = 0;
+  // With record_actions: the joint actions, [T][envs][2] (step t of env e, seat s at
+  // (t·envs + e)·2 + s).
+  std::vector<uint8_t> actions;
 };
 
 class RolloutEngine {

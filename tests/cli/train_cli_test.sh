@@ -99,6 +99,36 @@ PY
 "$goat" plot "$work/straight" > /dev/null || fail "plot sp"
 "$goat" plot "$work/bc" --out "$work/bc.png" > /dev/null || fail "plot bc"
 [[ -s "$work/straight/curves.png" && -s "$work/bc.png" ]] || fail "plot files"
+# The smoke presets: a population member and a cooperator train, evaluate (in memory, both seats)
+# and resume; the checkpoint records the env steps it was trained for.
+"$goat" train sp --layout cramped_room --preset smoke_sp --seed 2 --iterations 3 --out "$work/smoke_straight" \
+  > /dev/null 2> "$work/smoke.err" || fail "smoke_sp: $(cat "$work/smoke.err")"
+"$goat" train sp --layout cramped_room --preset smoke_sp --seed 2 --iterations 2 --out "$work/smoke_split" \
+  > /dev/null 2>&1 || fail "smoke_sp first part"
+"$goat" train sp --out "$work/smoke_split" --resume --iterations 1 > /dev/null 2>&1 || fail "smoke_sp resume"
+cmp -s "$work/smoke_straight/checkpoints/it_000003/model.safetensors" "$work/smoke_split/checkpoints/it_000003/model.safetensors" \
+  || fail "smoke_sp resumed run ends with other weights"
+python3 - "$work/smoke_straight" <<'PY' || fail "smoke_sp run files"
+import json, sys
+d = sys.argv[1]
+lines = [json.loads(l) for l in open(d + "/metrics.jsonl")]
+ev = [l for l in lines if "eval" in l]
+assert len(ev) == 1 and ev[0]["iteration"] == 2 and set(ev[0]["eval"]) == {"self"}, ev
+assert ev[0]["eval"]["self"]["episodes"] == 4, ev
+c = json.load(open(d + "/checkpoints/it_000003/config.json"))
+assert c["steps"] == 3 * 4 * 400 and c["architecture"]["type"] == "feedforward", c
+assert json.load(open(d + "/run.json"))["preset"] == "smoke_sp"
+PY
+"$goat" train bcrl --layout counter_circuit_o_1order --partner "$work/bc/checkpoints/best" --preset smoke \
+  --iterations 2 --out "$work/smoke_bcrl" > /dev/null 2> "$work/smoke_bcrl.err" || fail "smoke bcrl: $(cat "$work/smoke_bcrl.err")"
+python3 - "$work/smoke_bcrl" <<'PY' || fail "smoke bcrl run files"
+import json, sys
+d = sys.argv[1]
+ev = [json.loads(l) for l in open(d + "/metrics.jsonl") if '"eval"' in l]
+assert len(ev) == 1 and set(ev[0]["eval"]) == {"partner"}, ev
+c = json.load(open(d + "/checkpoints/it_000002/config.json"))
+assert c["architecture"]["type"] == "recurrent" and c["steps"] == 2 * 4 * 400 and c["algorithm"] == "bcrl", c
+PY
 "$goat" plot "$work/nosuch" > /dev/null 2>&1
 [[ $? == 2 ]] || fail "plot of a missing run"
 echo "train CLI: all checks passed"

@@ -162,6 +162,35 @@ TEST(Presets, BundledOnesParseAndBadOnesNameTheKey) {
   EXPECT_EQ(paper.conv_channels, (std::vector<int>{32, 64, 32}));
   TrainConfig fast = LoadTrainConfig("fast");
   EXPECT_EQ(fast.conv_channels, (std::vector<int>{16, 32, 16}));
+  // Cooperator presets (§2.1, §5.3): recurrent, 4 epochs, 2M steps, shaping over 1.33M.
+  EXPECT_TRUE(fast.recurrent);
+  EXPECT_EQ(fast.ppo_epochs, 4);
+  EXPECT_EQ(fast.env_steps, 2000000);
+  EXPECT_NEAR(fast.shaping_horizon, 1.333e6, 1e3);
+  EXPECT_FALSE(fast.random_start);
+  // Population presets (§2.2.1, §5.3): feed-forward, random starts, +5 per potting, shaping 10M.
+  TrainConfig fast_sp = LoadTrainConfig("fast_sp"), paper_sp = LoadTrainConfig("paper_sp");
+  for (const TrainConfig* c : {&fast_sp, &paper_sp}) {
+    EXPECT_FALSE(c->recurrent);
+    EXPECT_TRUE(c->random_start);
+    EXPECT_EQ(c->placement_bonus, 5);
+  }
+  EXPECT_EQ(fast_sp.ppo_epochs, 3);
+  EXPECT_EQ(fast_sp.shaping_horizon, 10e6);
+  EXPECT_EQ(fast_sp.env_steps, 1000000);
+  EXPECT_EQ(paper_sp.ppo_epochs, 15);
+  EXPECT_EQ(paper_sp.envs, 100);
+  EXPECT_EQ(paper_sp.env_steps, 10000000);
+  // Smoke presets: the fast ones with every count divided by 20, on 4 environments.
+  for (auto [smoke_name, base] : {std::pair{"smoke", &fast}, std::pair{"smoke_sp", &fast_sp}}) {
+    TrainConfig s = LoadTrainConfig(smoke_name);
+    EXPECT_EQ(s.envs, 4) << smoke_name;
+    EXPECT_EQ(s.env_steps, base->env_steps / 20) << smoke_name;
+    EXPECT_NEAR(s.shaping_horizon, base->shaping_horizon / 20, 1) << smoke_name;
+    EXPECT_EQ(s.recurrent, base->recurrent) << smoke_name;
+    EXPECT_EQ(s.ppo_epochs, base->ppo_epochs) << smoke_name;
+    EXPECT_EQ(s.random_start, base->random_start) << smoke_name;
+  }
   // Round trip through JSON.
   TrainConfig again = ParseTrainConfig(TrainConfigJson(fast), "roundtrip");
   EXPECT_EQ(TrainConfigJson(again), TrainConfigJson(fast));
