@@ -19,6 +19,7 @@ goat_add_library(goat_game
     state_json.cc
     env.cc
     files.cc
+    action_json.cc
     thread_pool.cc
     cmg.cc
     crg.cc

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "game/action_json.h"
 #include "game/check.h"
 #include "game/literal.h"
 #include "game/state_json.h"
@@ -30,24 +31,6 @@ Value ParseCell(const std::string& text, const std::string& where) {
   } catch (const InputError&) {
     return ParseLiteral(text, Syntax::kPython, where);
   }
-}
-
-int ActionFromValue(const Value& v, const std::string& where) {
-  if (v.is_int() && v.as_int() >= 0 && v.as_int() < ov::kNumActions) return static_cast<int>(v.as_int());
-  if (v.is_string()) {
-    const std::string& s = v.as_string();
-    if (s == "interact" || s == "INTERACT") return 5;
-    if (s == "stay" || s == "STAY") return 4;
-  }
-  if (v.is_list() && v.as_list().size() == 2 && v.as_list()[0].is_int() && v.as_list()[1].is_int()) {
-    const int64_t dx = v.as_list()[0].as_int(), dy = v.as_list()[1].as_int();
-    if (dx == 0 && dy == -1) return 0;
-    if (dx == 0 && dy == 1) return 1;
-    if (dx == 1 && dy == 0) return 2;
-    if (dx == -1 && dy == 0) return 3;
-    if (dx == 0 && dy == 0) return 4;
-  }
-  throw InputError(where + ": not an action (0..5, [dx, dy] or \"interact\"): " + ToJson(v));
 }
 
 std::string Scalar(const json& j) { return j.is_string() ? j.get<std::string>() : j.dump(); }
@@ -89,9 +72,21 @@ ov::Layout LoadLayout(const std::string& name, bool old_dynamics) {
   return ov::Layout::Load(name, ov::LayoutOptions{old_dynamics});
 }
 
+// Whether a layout can be played with the old dynamics at all (every order of 3 ingredients; the
+// 2020 study's counter_circuit has tomato orders of other sizes).
+bool OldDynamicsAllowed(const std::string& name) {
+  try {
+    LoadLayout(name, true);
+    return true;
+  } catch (const InputError&) {
+    return false;
+  }
+}
+
 // Validates under the requested dynamics, or under auto picks the dynamics with fewer mismatches
-// (old first: the 2019 data is old-dynamics).
+// (old first: the 2019 data is old-dynamics; new only where old is impossible).
 void ValidateWith(HumanTrial& t, Dynamics d, std::optional<bool> file_old) {
+  if (d == Dynamics::kAuto && !file_old && !OldDynamicsAllowed(t.layout)) file_old = false;
   if (d == Dynamics::kOld || d == Dynamics::kNew || file_old) {
     t.old_dynamics = d == Dynamics::kAuto ? *file_old : d == Dynamics::kOld;
     Validate(LoadLayout(t.layout, t.old_dynamics), t);
@@ -139,16 +134,13 @@ std::vector<HumanTrial> ReadJsonl(const std::string& path, const std::string& te
       throw InputError(where + ": " + std::to_string(g["joint_actions"].size()) + " joint actions for " +
                        std::to_string(n) + " states");
     // States need a layout to be read; its dynamics do not matter for parsing.
-    const ov::Layout L = LoadLayout(t.layout, file_old.value_or(true));
+    const ov::Layout L = LoadLayout(t.layout, file_old.value_or(true) && OldDynamicsAllowed(t.layout));
     for (size_t k = 0; k < n; ++k) {
       const std::string w = where + ": states[" + std::to_string(k) + "]";
       t.states.push_back(ReadState(L, ToValue(g["states"][k]), w));
-      const Value ja = ToValue(g["joint_actions"][k]);
-      if (!ja.is_list() || ja.as_list().size() != 2)
-        throw InputError(where + ": joint_actions[" + std::to_string(k) + "] is not a pair");
-      const std::string wa = where + ": joint_actions[" + std::to_string(k) + "]";
-      t.actions.push_back({static_cast<uint8_t>(ActionFromValue(ja.as_list()[0], wa)),
-                           static_cast<uint8_t>(ActionFromValue(ja.as_list()[1], wa))});
+      const std::vector<uint8_t> ja = ov::JointActionFromValue(ToValue(g["joint_actions"][k]), 2,
+                                                               where + ": joint_actions[" + std::to_string(k) + "]");
+      t.actions.push_back({ja[0], ja[1]});
       double r = 0;
       if (g.contains("recorded_rewards")) r = g["recorded_rewards"].at(k).get<double>();
       else if (g.contains("rewards")) r = g["rewards"].at(k).get<double>();
@@ -200,7 +192,7 @@ std::vector<HumanTrial> ReadCsv(const std::string& path, const std::string& text
     t.layout = !o.layout.empty() ? o.layout : EngineLayoutName(t.study_layout);
     t.player_ids[0] = cell(rows[idx[0]], "player_0_id");
     t.player_ids[1] = cell(rows[idx[0]], "player_1_id");
-    const ov::Layout L = LoadLayout(t.layout, o.dynamics != Dynamics::kNew);
+    const ov::Layout L = LoadLayout(t.layout, o.dynamics != Dynamics::kNew && OldDynamicsAllowed(t.layout));
     for (size_t i : idx) {
       const std::string where = path + ": record " + std::to_string(i + 1);
       t.states.push_back(ReadState(L, ParseCell(cell(rows[i], "state"), where + " state"), where + " state"));
@@ -229,7 +221,7 @@ bool HumanTrial::Verified(size_t k) const {
 std::string EngineLayoutName(const std::string& study_name) {
   static const std::map<std::string, std::string> kNames = {
       {"random0", "forced_coordination"}, {"random1", "coordination_ring"},
-      {"random3", "counter_circuit_o_1order"}, {"counter_circuit", "counter_circuit_o_1order"}};
+      {"random3", "counter_circuit_o_1order"}};
   auto it = kNames.find(study_name);
   return it == kNames.end() ? study_name : it->second;
 }
@@ -305,10 +297,8 @@ std::string TrialJson(const ov::Layout& layout, const HumanTrial& t) {
 }
 
 std::array<uint8_t, 2> ParseJointAction(const std::string& text, const std::string& where) {
-  const Value ja = ParseCell(text, where);
-  if (!ja.is_list() || ja.as_list().size() != 2) throw InputError(where + ": joint action is not a pair");
-  return {static_cast<uint8_t>(ActionFromValue(ja.as_list()[0], where)),
-          static_cast<uint8_t>(ActionFromValue(ja.as_list()[1], where))};
+  const std::vector<uint8_t> ja = ov::JointActionFromValue(ParseCell(text, where), 2, where);
+  return {ja[0], ja[1]};
 }
 
 std::vector<std::vector<std::string>> ParseCsv(const std::string& text, const std::string& source) {

@@ -49,7 +49,10 @@ std::vector<HumanTrial> ReadHumanData(const std::string& path, const ImportOptio
 // Replays the trial (step by step and chained from states[0]) and fills the report fields.
 void Validate(const overcooked::Layout& layout, HumanTrial& t);
 
-// The study names of the 2019 layouts mapped to engine layouts (random3 → counter_circuit_o_1order).
+// The study names of the 2019 layouts mapped to engine layouts (random3 → counter_circuit_o_1order,
+// random0 → forced_coordination, random1 → coordination_ring); every other name is the engine's
+// own. The 2020 study's `counter_circuit` is the 9×5 onion-and-tomato layout of that name, not
+// Counter Circuit (`counter_circuit_o_1order`).
 std::string EngineLayoutName(const std::string& study_name);
 
 // One dataset line (JSON, no newline) and the summary object of a trial's replay.

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "game/action_json.h"
 #include "game/state_json.h"
 #include "server/core/protocol.h"
 
@@ -56,7 +57,6 @@ void AppendStepDetail(std::string& out, const char* codes_key, const uint8_t* jo
   ov::AppendEventsJson(out, r, n);
 }
 
-const char* kPythonAction[] = {"[0,-1]", "[0,1]", "[1,0]", "[-1,0]", "[0,0]", "\"interact\""};
 
 }  // namespace
 
@@ -402,12 +402,9 @@ void Game::DoStep(TimePoint now, double late_ms) {
   if (config_.record) {
     std::string line = "{\"state\":";
     ov::AppendStateJson(line, L, before, ov::StateFormat::kPackage);
-    line += ",\"joint_action\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) line += ',';
-      line += kPythonAction[joint[i]];
-    }
-    line += "],\"reward\":";
+    line += ",\"joint_action\":";
+    ov::AppendJointActionJson(line, joint, n);
+    line += ",\"reward\":";
     AppendNumber(line, reward);
     line += ",\"score\":";
     AppendNumber(line, score_);

@@ -5,6 +5,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "game/action_json.h"
 #include "game/check.h"
 #include "game/literal.h"
 #include "game/state_json.h"
@@ -48,21 +49,6 @@ ov::State StateOf(const ov::Layout& L, const Value& v, const std::string& where)
   } catch (const InputError& e) {
     throw InputError(where + ": " + e.what());
   }
-}
-
-// overcooked_ai's Python form of one action: [dx, dy] or "interact"; or a code 0..5.
-int ActionCode(const Value& a, const std::string& where) {
-  if (a.is_int() && a.as_int() >= 0 && a.as_int() <= 5) return static_cast<int>(a.as_int());
-  if (a.is_string() && a.as_string() == "interact") return 5;
-  if (a.is_list() && a.as_list().size() == 2 && a.as_list()[0].is_int() && a.as_list()[1].is_int()) {
-    const int64_t dx = a.as_list()[0].as_int(), dy = a.as_list()[1].as_int();
-    if (dx == 0 && dy == -1) return 0;
-    if (dx == 0 && dy == 1) return 1;
-    if (dx == 1 && dy == 0) return 2;
-    if (dx == -1 && dy == 0) return 3;
-    if (dx == 0 && dy == 0) return 4;
-  }
-  throw InputError(where + ": not an action");
 }
 
 }  // namespace
@@ -121,10 +107,7 @@ Replay ReadReplay(const std::string& path) {
     last_time_left = f.time_left - step_s;
     const Value* codes = row.Find("joint_action_codes");
     const Value& ja = codes ? *codes : Need(row, "joint_action", where);
-    if (!ja.is_list() || static_cast<int>(ja.as_list().size()) != r.layout->num_players())
-      throw InputError(where + ": 'joint_action' must have one action per player");
-    last_joint.clear();
-    for (const auto& a : ja.as_list()) last_joint.push_back(static_cast<uint8_t>(ActionCode(a, where + " joint_action")));
+    last_joint = ov::JointActionFromValue(ja, r.layout->num_players(), where + " joint_action");
   }
   if (r.frames.empty()) throw InputError(path + ": no steps");
   if (per_step) {

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Opt-in learning checks (GOAT_LONG_TESTS=1; hours on 2 cores, so not in `make test`):
-# self-play with the fast preset reaches the mean sparse return each layout asks for, evaluated
+# self-play with the fast_selfplay preset reaches the mean sparse return each layout asks for, evaluated
 # with the trained pair over 400-step episodes; BC on the bundled 2019 human games beats the
 # majority-action baseline on validation accuracy.
 # Usage: learning_test.sh GOAT [DATA_DIR]; GOAT_LONG_LAYOUTS="cramped_room:150 ..." to choose.
@@ -21,7 +21,7 @@ for spec in $layouts; do
   if [[ -f "$run/run.json" ]]; then
     "$goat" train sp --out "$run" --resume > "$run.out" 2> "$run.err" || fail "$layout: $(tail -3 "$run.err")"
   else
-    "$goat" train sp --layout "$layout" --preset fast --seed 1 --out "$run" > "$run.out" 2> "$run.err" \
+    "$goat" train sp --layout "$layout" --preset fast_selfplay --seed 1 --out "$run" > "$run.out" 2> "$run.err" \
       || fail "$layout: $(tail -3 "$run.err")"
   fi
   secs=$(( $(date +%s) - start ))

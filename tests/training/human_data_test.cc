@@ -5,6 +5,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "game/action_json.h"
 #include "game/check.h"
 #include "game/state_json.h"
 #include "tests/support/data.h"
@@ -128,6 +129,50 @@ TEST(ImportHumanData, CsvInTheOvercookedAiSchema) {
   EXPECT_EQ(BuildBcSamples(trials, "all").size(), 2 * (n - 2));
   EXPECT_EQ(BuildBcSamples(trials, "first-half").size(), 2 * (n / 2 - 1));
   EXPECT_THROW(BuildBcSamples(trials, "middle"), InputError);
+}
+
+// The 2019 study's names map to engine layouts; the 2020 study's counter_circuit is the 9×5
+// onion-and-tomato layout of that name, and its trials replay there.
+TEST(ImportHumanData, StudyLayoutNames) {
+  EXPECT_EQ(EngineLayoutName("random3"), "counter_circuit_o_1order");
+  EXPECT_EQ(EngineLayoutName("random0"), "forced_coordination");
+  EXPECT_EQ(EngineLayoutName("counter_circuit"), "counter_circuit");
+  EXPECT_EQ(EngineLayoutName("cramped_room"), "cramped_room");
+  HumanTrial ref = ReadHumanData(HumanFile("counter_circuit__2020__all_dummy_subset"), ImportOptions{})[0];
+  ASSERT_EQ(ref.layout, "counter_circuit");
+  const ov::Layout L = ov::Layout::Load("counter_circuit", ov::LayoutOptions{ref.old_dynamics});
+  std::string text = "state,joint_action,reward,layout_name,trial_id,cur_gameloop\n";
+  auto quote = [](const std::string& s) {
+    std::string q = "\"";
+    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return q + "\"";
+  };
+  for (size_t k = 0; k < 120; ++k)
+    text += quote(ov::StateToJson(L, ref.states[k])) + "," +
+            quote(ov::JointActionJson(ref.actions[k].data(), 2)) + "," + std::to_string(ref.recorded_rewards[k]) +
+            ",counter_circuit,t1," + std::to_string(k) + "\n";
+  const std::string path = ::testing::TempDir() + "/cc2020.csv";
+  std::ofstream(path) << text;
+  const std::vector<HumanTrial> trials = ReadHumanData(path, ImportOptions{});
+  ASSERT_EQ(trials.size(), 1u);
+  EXPECT_EQ(trials[0].layout, "counter_circuit");
+  EXPECT_EQ(trials[0].old_dynamics, ref.old_dynamics);
+  EXPECT_TRUE(trials[0].mismatch_steps.empty());
+}
+
+// One module writes and reads overcooked_ai's action form; every reader takes what the writers
+// write, STAY as [0, 0] or "stay" alike.
+TEST(JointAction, OneSchemaForWritersAndReaders) {
+  for (int a = 0; a < 6; ++a) {
+    const uint8_t joint[2] = {static_cast<uint8_t>(a), static_cast<uint8_t>(5 - a)};
+    const std::string text = ov::JointActionJson(joint, 2);
+    EXPECT_EQ(ParseJointAction(text, "t"), (std::array<uint8_t, 2>{joint[0], joint[1]})) << text;
+  }
+  EXPECT_EQ(std::string(ov::ActionJson(4)), "[0,0]");
+  EXPECT_EQ(ParseJointAction("[\"stay\", \"STAY\"]", "t"), (std::array<uint8_t, 2>{4, 4}));
+  EXPECT_EQ(ParseJointAction("[[0, 0], \"INTERACT\"]", "t"), (std::array<uint8_t, 2>{4, 5}));
+  EXPECT_THROW(ParseJointAction("[[1, 1], 4]", "t"), InputError);
+  EXPECT_THROW(ParseJointAction("[4]", "t"), InputError);
 }
 
 TEST(ImportHumanData, BadInputIsAnErrorNamingTheRecord) {
