@@ -28,6 +28,7 @@ endif()
 # Components, in dependency order (see docs/DESIGN.md).
 add_subdirectory(game)
 add_subdirectory(agents)
+add_subdirectory(plot)
 add_subdirectory(training)
 add_subdirectory(server)
 add_subdirectory(cli)

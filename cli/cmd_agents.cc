@@ -12,7 +12,7 @@
 #include "cli/commands.h"
 #include "cli/files.h"
 #include "server/net/bot.h"
-#include "server/render/plot.h"
+#include "plot/plot.h"
 #include "game/check.h"
 
 namespace goat::cli {
@@ -116,7 +116,7 @@ int RunEvalMatrix(const EvalArgs& a, const overcooked::Layout& layout) {
   if (a.json) std::printf("%s\n", j.dump().c_str());
   if (!a.out.empty()) WriteAtomic(a.out, j.dump(2) + "\n");
   if (!a.heatmap.empty())
-    render::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
+    plot::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
   return 0;
 }
 

@@ -8,7 +8,7 @@
 
 #include "cli/commands.h"
 #include "game/check.h"
-#include "server/render/plot.h"
+#include "plot/plot.h"
 
 namespace goat::cli {
 
@@ -40,7 +40,7 @@ int RunPlot(const PlotArgs& a) {
   const bool bc = rows[0].contains("epoch");
   const std::string xkey = bc ? "epoch" : "env_steps";
   auto series = [&](const std::string& key, const std::string& name, double scale = 1) {
-    render::Series s;
+    plot::Series s;
     s.name = name;
     for (const auto& r : rows)
       if (r.contains(key) && r[key].is_number() && r.contains(xkey)) {
@@ -49,13 +49,13 @@ int RunPlot(const PlotArgs& a) {
       }
     return s;
   };
-  std::vector<render::Panel> panels;
+  std::vector<plot::Panel> panels;
   if (bc) {
-    render::Panel acc{"accuracy", "epoch", {series("train_accuracy", "train"), series("val_accuracy", "validation")}};
+    plot::Panel acc{"accuracy", "epoch", {series("train_accuracy", "train"), series("val_accuracy", "validation")}};
     std::ifstream rf(fs::path(a.run) / "result.json");
     nlohmann::json res = nlohmann::json::parse(rf, nullptr, false);
     if (!res.is_discarded() && res.contains("majority_val_accuracy")) {
-      render::Series m{"majority action (validation)", {}, {}};
+      plot::Series m{"majority action (validation)", {}, {}};
       for (const auto& r : rows) {
         m.x.push_back(r["epoch"].get<double>());
         m.y.push_back(res["majority_val_accuracy"].get<double>());
@@ -74,7 +74,7 @@ int RunPlot(const PlotArgs& a) {
     panels.push_back({"clip fraction", "env steps", {series("clip_fraction", "")}});
     // Drop series that never occur (e.g. evaluation in runs without it).
     for (auto& p : panels) {
-      std::vector<render::Series> keep;
+      std::vector<plot::Series> keep;
       for (auto& s : p.series)
         if (!s.x.empty()) keep.push_back(std::move(s));
       p.series = std::move(keep);
@@ -82,7 +82,7 @@ int RunPlot(const PlotArgs& a) {
     }
   }
   const std::string out = a.out.empty() ? (fs::path(a.run) / "curves.png").string() : a.out;
-  render::WriteLineCharts(out, panels);
+  plot::WriteLineCharts(out, panels);
   std::printf("{\"png\":\"%s\",\"points\":%zu}\n", out.c_str(), rows.size());
   return 0;
 }

@@ -33,6 +33,5 @@ goat_add_library(goat_server_render
   SOURCES
     render/renderer.cc
     render/replay.cc
-    render/plot.cc
   DEPS goat_server_core ${OpenCV_LIBS})
 target_include_directories(goat_server_render SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

@@ -53,7 +53,7 @@ goat_add_test(server_net_tests
 target_compile_options(server_net_tests PRIVATE -Wno-null-dereference)
 goat_add_test(server_render_tests
   SOURCES server/render_test.cc
-  DEPS goat_server_render
+  DEPS goat_server_render goat_plot
   LABELS unit)
 add_test(NAME cli_serve_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_cli_test.sh $<TARGET_FILE:goat_cli>)

@@ -10,7 +10,7 @@
 #include "game/state_json.h"
 #include "game/check.h"
 #include "server/core/config.h"
-#include "server/render/plot.h"
+#include "plot/plot.h"
 #include "server/render/renderer.h"
 #include "server/render/replay.h"
 
@@ -179,7 +179,7 @@ TEST(Render, ReplayToFramesAndVideo) {
 }
 
 TEST(Plot, NiceTicksAreRoundAndLabelledWithTheirUnit) {
-  using goat::render::NiceTicks;
+  using goat::plot::NiceTicks;
   const auto x = NiceTicks(12800, 2508800);  // env steps of a fast run
   EXPECT_DOUBLE_EQ(x.step, 500000);
   EXPECT_EQ(x.labels, (std::vector<std::string>{"0.5M", "1.0M", "1.5M", "2.0M", "2.5M"}));

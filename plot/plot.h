@@ -1,11 +1,12 @@
-// Plots with OpenCV: line charts of training curves (`goat plot`) and heat maps of evaluation
-// matrices (`goat eval --heatmap`), written as PNG.
+// Figures as PNG with OpenCV (core, imgproc, imgcodecs only): line charts of training curves
+// (`goat plot`, run reports) and heat maps of evaluation matrices (`goat eval --heatmap`). A leaf
+// library: training, the CLI and the server may all use it, and it uses none of them.
 #pragma once
 
 #include <string>
 #include <vector>
 
-namespace goat::render {
+namespace goat::plot {
 
 struct Series {
   std::string name;
@@ -36,4 +37,4 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
                   const std::vector<std::string>& col_names, const std::vector<std::vector<double>>& mean,
                   const std::vector<std::vector<double>>& stderr_);
 
-}  // namespace goat::render
+}  // namespace goat::plot

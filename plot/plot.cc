@@ -1,4 +1,4 @@
-#include "server/render/plot.h"
+#include "plot/plot.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 
 #include "game/check.h"
 
-namespace goat::render {
+namespace goat::plot {
 
 namespace {
 
@@ -180,4 +180,4 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
   Write(path, img);
 }
 
-}  // namespace goat::render
+}  // namespace goat::plot
