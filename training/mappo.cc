@@ -20,8 +20,10 @@ void SliceRows(const nn::Tensor& src, int64_t first, int64_t count, nn::Tensor& 
 }
 
 void Sync(const nn::NamedParameters& from, const nn::NamedParameters& to) {
-  for (size_t i = 0; i < from.size(); ++i)
+  for (size_t i = 0; i < from.size(); ++i) {
     std::copy_n(from[i].second->value.data(), from[i].second->value.size(), to[i].second->value.data());
+    to[i].second->Touch();
+  }
 }
 
 void AddGrads(const nn::NamedParameters& from, const nn::NamedParameters& to) {

@@ -92,6 +92,8 @@ Conv2d3x3::Conv2d3x3(int in, int out) : in_(in), out_(out) {
 void Conv2d3x3::InitOrthogonal(float gain, Rng& rng) {
   nn::InitOrthogonal(w_->value, gain, rng);
   b_->value.SetZero();
+  w_->Touch();
+  b_->Touch();
 }
 
 namespace {
@@ -153,13 +155,24 @@ void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
   // The stored weight is [out, in·9] in PyTorch's (channel, kx, ky) order; the GEMMs want taps
   // first. Both layouts are kept: [out, taps·in] for the input gradient, [taps·in, out] here.
   const int C = in_;
-  w_tap_.resize(out_, 9 * C);
-  w_kt_.resize(9 * C, out_);
   const float* w = w_->value.data();
-  for (int o = 0; o < out_; ++o)
-    for (int c = 0; c < C; ++c)
-      for (int k = 0; k < 9; ++k)
-        w_kt_(k * C + c, o) = w_tap_(o, k * C + c) = w[(static_cast<int64_t>(o) * C + c) * 9 + k];
+  if (tap_version_ != w_->version || tap_source_ != w) {
+    // Rebuilt only when the weight moved (every optimiser step; once for inference).
+    w_tap_.resize(out_, 9 * C);
+    w_kt_.resize(9 * C, out_);
+    for (int o = 0; o < out_; ++o)
+      for (int c = 0; c < C; ++c)
+        for (int k = 0; k < 9; ++k)
+          w_kt_(k * C + c, o) = w_tap_(o, k * C + c) = w[(static_cast<int64_t>(o) * C + c) * 9 + k];
+    tap_version_ = w_->version;
+    tap_source_ = w;
+#ifndef NDEBUG
+    tap_check_.assign(w, w + w_->value.size());
+  } else {
+    GOAT_CHECK(std::equal(tap_check_.begin(), tap_check_.end(), w),
+               "Conv2d3x3: the weight changed without Parameter::Touch()");
+#endif
+  }
   const int N = x.dim(0), cells = x.dim(1) * x.dim(2), per = SamplesPerBlock(x);
   y.Resize({N, x.dim(1), x.dim(2), out_});
   for (int n0 = 0; n0 < N; n0 += per) {

@@ -59,9 +59,12 @@ class Conv2d3x3 : public Module {
   int in_, out_;
   Parameter* w_;
   Parameter* b_;
-  // The weight permuted to tap-major order once per Forward ([out, 9·in] and its transpose); one
-  // block's im2col and its gradient (reused buffers).
+  // The weight permuted to tap-major order ([out, 9·in] and its transpose), rebuilt when the
+  // weight's version moves; one block's im2col and its gradient (reused buffers).
   Matrix w_tap_, w_kt_, dw_tap_;
+  uint64_t tap_version_ = ~uint64_t{0};
+  const float* tap_source_ = nullptr;
+  std::vector<float> tap_check_;  // debug builds: the weight the cache was built from
   Matrix col_, dcol_;
   const Tensor* x_ = nullptr;
 };

@@ -59,6 +59,7 @@ void Module::LoadState(const std::map<std::string, Tensor>& values) {
   for (auto& [name, p] : params) {
     const Tensor& t = values.at(name);
     std::copy(t.data(), t.data() + t.size(), p->value.data());
+    p->Touch();
   }
 }
 

@@ -15,6 +15,11 @@ namespace goat::nn {
 struct Parameter {
   Tensor value;
   Tensor grad;  // same shape, accumulated by Backward
+  // Bumped whenever `value` changes (optimiser steps, LoadState, initialisation, Touch): layers
+  // that keep a derived form of a weight (Conv2d3x3's tap-major copy) rebuild it when it moves.
+  // Code that writes `value` directly must call Touch() afterwards.
+  uint64_t version = 0;
+  void Touch() { ++version; }
 };
 
 using NamedParameters = std::vector<std::pair<std::string, Parameter*>>;

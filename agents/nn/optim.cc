@@ -32,6 +32,7 @@ void Adam::Step() {
       float denom = std::sqrt(v[k]) / bc2_sqrt + o_.eps;
       w[k] -= step_size * m[k] / denom;
     }
+    p.Touch();
   }
 }
 

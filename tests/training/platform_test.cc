@@ -50,8 +50,10 @@ std::shared_ptr<agents::ActorNetwork> SharpPartner(uint64_t seed, int horizon) {
   Rng r(seed);
   p->Init(r);
   for (auto& [name, param] : p->module().Parameters())
-    if (name.rfind("head.", 0) == 0)
+    if (name.rfind("head.", 0) == 0) {
       for (int64_t i = 0; i < param->value.size(); ++i) param->value.data()[i] *= 1e5f;
+      param->Touch();
+    }
   return p;
 }
 

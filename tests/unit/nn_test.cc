@@ -28,13 +28,18 @@ struct Probe {
   float* value;
   std::vector<float> grad;  // analytic, copied before probing
   int64_t n;
+  Parameter* param = nullptr;  // touched after every change (layers cache derived weights)
 };
 
 Probe P(const std::string& name, Tensor& value, const Tensor& grad) {
   return Probe{name, value.data(), std::vector<float>(grad.data(), grad.data() + grad.size()),
                value.size()};
 }
-Probe P(const std::string& name, Parameter& p) { return P(name, p.value, p.grad); }
+Probe P(const std::string& name, Parameter& p) {
+  Probe probe = P(name, p.value, p.grad);
+  probe.param = &p;
+  return probe;
+}
 
 // Central differences on up to 30 coordinates of every probed tensor.
 void ExpectGradients(const std::function<double()>& loss, std::vector<Probe> probes,
@@ -45,11 +50,17 @@ void ExpectGradients(const std::function<double()>& loss, std::vector<Probe> pro
     for (int c = 0; c < checks; ++c) {
       int64_t k = p.n <= 30 ? c : rng.Below(static_cast<uint32_t>(p.n));
       float old = p.value[k];
+      auto touch = [&] {
+        if (p.param) p.param->Touch();
+      };
       p.value[k] = old + static_cast<float>(eps);
+      touch();
       double up = loss();
       p.value[k] = old - static_cast<float>(eps);
+      touch();
       double down = loss();
       p.value[k] = old;
+      touch();
       double num = (up - down) / (2 * eps);
       double ana = p.grad[k];
       EXPECT_NEAR(ana, num, tol * std::max(1.0, std::fabs(num))) << p.name << "[" << k << "]";

@@ -49,10 +49,13 @@ void CheckAllParameters(nn::Module& m, Loss&& loss, double eps = 1e-3, double to
       int64_t k = rng.Below(static_cast<uint32_t>(p->value.size()));
       float old = p->value[k];
       p->value[k] = old + static_cast<float>(eps);
+      p->Touch();
       double up = loss();
       p->value[k] = old - static_cast<float>(eps);
+      p->Touch();
       double down = loss();
       p->value[k] = old;
+      p->Touch();
       double num = (up - down) / (2 * eps);
       EXPECT_NEAR(g[k], num, tol * std::max(1.0, std::fabs(num))) << name << "[" << k << "]";
     }
