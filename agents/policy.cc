@@ -216,6 +216,16 @@ void MlpPolicy::Backward(const Tensor& d) {
 
 // ---------------------------------------------------------------------------------------------
 
+int64_t ForwardMacs(const NetConfig& c) {
+  const int64_t cells = static_cast<int64_t>(c.width) * c.height, h = c.hidden;
+  int64_t macs = cells * 9 * (static_cast<int64_t>(c.channels) * c.conv[0] + static_cast<int64_t>(c.conv[0]) * c.conv[1] +
+                              static_cast<int64_t>(c.conv[1]) * c.conv[2]);
+  macs += cells * c.conv[2] * h + 2 * h * h;  // fc1, fc2, fc3
+  if (c.recurrent) macs += 3 * (h * h + h * h);  // GRU: input and hidden products of three gates
+  macs += h * c.outputs;
+  return macs;
+}
+
 LatentRecurrentActor::LatentRecurrentActor(int channels, int width, int height, int side_dim,
                                            int outputs, int hidden)
     : hidden_(hidden),

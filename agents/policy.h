@@ -26,6 +26,11 @@ struct NetConfig {
   std::array<int, 3> conv = {32, 64, 32};  // CNN widths (the fast preset uses 16-32-16)
 };
 
+// Multiply-adds of one sample's forward pass through a RecurrentNet of this config (convolutions,
+// the three FC layers, the GRU step and the head; activations and LayerNorms not counted), as
+// algorithms §5.2 counts them: FLOP = 2 × MACs.
+int64_t ForwardMacs(const NetConfig& c);
+
 class ConvTrunk : public nn::Module {
  public:
   ConvTrunk(int channels, int width, int height, int hidden,

@@ -12,6 +12,7 @@
 #include "agents/nn/heads.h"
 #include "agents/nn/optim.h"
 #include "agents/policy.h"
+#include "cli/bench_common.h"
 #include "cli/commands.h"
 #include "cli/files.h"
 #include "game/check.h"
@@ -34,29 +35,8 @@ struct NnArgs {
   bool torch = true;
 };
 
-template <typename F>
-double Rate(double seconds, double units_per_call, F&& fn) {
-  fn();
-  int64_t n = 0;
-  auto t0 = Clock::now();
-  double el = 0;
-  while (el < seconds) {
-    fn();
-    ++n;
-    el = std::chrono::duration<double>(Clock::now() - t0).count();
-  }
-  return n * units_per_call / el;
-}
-
 void Fill(Tensor& t, Rng& rng) {
   for (int64_t i = 0; i < t.size(); ++i) t[i] = static_cast<float>(rng.Uniform());
-}
-
-double GemmGflops(int m, int k, int n, double seconds) {
-  nn::Matrix a = nn::Matrix::Random(m, k), b = nn::Matrix::Random(n, k), c(m, n);
-  // The layers' own product, C = A·Bᵀ (activations × weightsᵀ), through the dispatched kernel.
-  return Rate(seconds, 2.0 * m * k * n / 1e9,
-              [&] { nn::Gemm(false, true, m, n, k, a.data(), b.data(), c.data(), false); });
 }
 
 // One network per thread (layers keep per-call caches), the batch split between them.
@@ -98,23 +78,8 @@ int RunBenchNn(const NnArgs& a) {
   double g_gru = GemmGflops(B, 64, 3 * 64, a.seconds / 4);
 
   // Latency of one action at batch 1: encode the state, one recurrent step, sample.
-  overcooked::State s = L.start_state();
-  Tensor obs1({1, W, H, 26}), h1({1, 64}), out1, logp1;
-  std::vector<double> lat;
-  for (int k = 0; k < 3000; ++k) {
-    auto t0 = Clock::now();
-    overcooked::EncodeLossless(L, s, 0, 400, obs1.data());
-    rep.nets[0]->Step(obs1, h1, nullptr, out1);
-    nn::MaskedLogSoftmax(out1, nullptr, logp1);
-    (void)nn::SampleCategorical(logp1.data(), 6, rng);
-    lat.push_back(std::chrono::duration<double, std::micro>(Clock::now() - t0).count());
-  }
-  lat.erase(lat.begin(), lat.begin() + 500);  // warm-up
-  double lat_mean = 0;
-  for (double x : lat) lat_mean += x;
-  lat_mean /= lat.size();
-  std::sort(lat.begin(), lat.end());
-  double lat_p99 = lat[static_cast<size_t>(0.99 * lat.size())];
+  const Latency lat = Batch1Latency(L, *rep.nets[0], rng);
+  const double lat_mean = lat.mean_us, lat_p99 = lat.p99_us;
 
   // Batched forward (one recurrent step for a batch), split over the threads.
   auto forward_rate = [&](int batch) {

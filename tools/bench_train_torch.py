@@ -3,14 +3,17 @@
 
 The same actor and centralised critic as the C++ trainer (CNN 3x3 pad 1 -> 3 x [Linear, ReLU,
 LayerNorm] -> optional GRU + LayerNorm -> head; the critic reads 2 x 26 planes), the same batch
-(E envs x T steps x 2 seats), batched inference at every step of the rollout, then `epochs` x
+(E envs x T steps x `seats` learner seats: 2 for self-play, 1 for a cooperator), batched inference at every step of the rollout, then `epochs` x
 `minibatches` Adam steps of the clipped PPO loss with entropy bonus (actor) and the clipped Huber
-value loss (critic) over 10-step chunks, gradient-norm clipping. The environment is not stepped
+value loss (critic) over 10-step chunks, gradient-norm clipping. The critic reads 52 planes, or 54
+with policy-id planes (--critic-planes). Run it under OpenBLAS (OpenMP build) and jemalloc, as
+`goat bench train` does, to measure PyTorch as its users tune it. The environment is not stepped
 (PyTorch has no Overcooked engine here), so `env_steps_per_s` counts inference + update only,
 which favours PyTorch. Prints one JSON object.
 
 Usage: bench_train_torch.py --threads T --width W --height H --envs E --episode-length T
        --conv 32,64,32 --hidden 64 --recurrent 1 --epochs 15 --minibatches 1 --chunk 10
+       [--seats 1|2] [--critic-planes 52|54]
 """
 import argparse
 import json
@@ -59,6 +62,8 @@ def main():
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--minibatches", type=int, default=1)
     ap.add_argument("--chunk", type=int, default=10)
+    ap.add_argument("--seats", type=int, default=2, choices=[1, 2])
+    ap.add_argument("--critic-planes", type=int, default=52, choices=[52, 54])
     ap.add_argument("--clip", type=float, default=0.2)
     ap.add_argument("--entropy", type=float, default=0.01)
     ap.add_argument("--huber", type=float, default=10.0)
@@ -68,13 +73,13 @@ def main():
     torch.manual_seed(0)
     conv = [int(v) for v in a.conv.split(",")]
     W, H, T, L = a.width, a.height, a.episode_length, a.chunk
-    N = 2 * a.envs
+    N = a.seats * a.envs
     actor = Net(26, W, H, conv, a.hidden, 6, bool(a.recurrent))
-    critic = Net(52, W, H, conv, a.hidden, 1, bool(a.recurrent))
+    critic = Net(a.critic_planes, W, H, conv, a.hidden, 1, bool(a.recurrent))
     aopt = torch.optim.Adam(actor.parameters(), lr=5e-4, eps=1e-5)
     copt = torch.optim.Adam(critic.parameters(), lr=5e-4, eps=1e-5)
     obs = torch.rand(T * N, W, H, 26)
-    cobs = torch.rand(T * N, W, H, 52)
+    cobs = torch.rand(T * N, W, H, a.critic_planes)
 
     # Rollout inference: one batched actor and critic step per time step, recurrent state carried.
     t0 = time.perf_counter()
@@ -131,7 +136,7 @@ def main():
             copt.step()
     update_s = time.perf_counter() - t1
     env_steps = a.envs * T
-    print(json.dumps({"torch": torch.__version__, "threads": a.threads, "envs": a.envs,
+    print(json.dumps({"torch": torch.__version__, "threads": a.threads, "envs": a.envs, "seats": a.seats,
                       "inference_s": inference_s, "update_s": update_s,
                       "env_steps_per_s": env_steps / (inference_s + update_s),
                       "note": "environment not stepped: inference + update only"}))

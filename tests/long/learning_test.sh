@@ -12,6 +12,7 @@ fi
 goat="$1"
 data="${2:-$(dirname "$0")/../data}"
 work="${GOAT_LONG_WORK:-$(mktemp -d)}"
+mkdir -p "$work"
 fail() { echo "FAIL: $*" >&2; exit 1; }
 layouts="${GOAT_LONG_LAYOUTS:-cramped_room:150 diverse_counter_circuit_6x5:100 counter_circuit_o_1order:80}"
 for spec in $layouts; do
