@@ -19,25 +19,38 @@ namespace goat::nn::kernels {
 
 namespace {
 
+// The widest vector the including file's ISA has: 16 floats with AVX-512 (GOAT_GEMM_VECTOR 16),
+// else 8. Every element of C is the same sequence of fused multiply-adds over p whatever the
+// width, so the widths give identical numbers.
+#ifndef GOAT_GEMM_VECTOR
+#define GOAT_GEMM_VECTOR 8
+#endif
+constexpr int kVec = GOAT_GEMM_VECTOR;
 typedef float V8 __attribute__((vector_size(32)));
+typedef float VW __attribute__((vector_size(4 * GOAT_GEMM_VECTOR)));
 
-inline V8 Load(const float* p) {
-  V8 v;
+template <typename V>
+inline V Load(const float* p) {
+  V v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-inline void Store(float* p, V8 v) { std::memcpy(p, &v, sizeof v); }
+template <typename V>
+inline void Store(float* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
 
-// C[MR × 8·NV] (=|+=) Σ_p a(r, p)·B[p, :], a(r, p) = a[r·sai + p·sap].
-template <int MR, int NV>
+// C[MR × lanes(V)·NV] (=|+=) Σ_p a(r, p)·B[p, :], a(r, p) = a[r·sai + p·sap].
+template <int MR, int NV, typename V = VW>
 inline void Tile(int k, const float* a, int64_t sai, int64_t sap, const float* b, int64_t ldb,
                  float* c, int64_t ldc, bool acc) {
-  V8 s[MR][NV];
+  constexpr int L = static_cast<int>(sizeof(V) / sizeof(float));
+  V s[MR][NV];
   for (int r = 0; r < MR; ++r)
-    for (int v = 0; v < NV; ++v) s[r][v] = V8{};
+    for (int v = 0; v < NV; ++v) s[r][v] = V{};
   for (int p = 0; p < k; ++p) {
-    V8 bv[NV];
-    for (int v = 0; v < NV; ++v) bv[v] = Load(b + p * ldb + 8 * v);
+    V bv[NV];
+    for (int v = 0; v < NV; ++v) bv[v] = Load<V>(b + p * ldb + L * v);
     const float* ap = a + p * sap;
     for (int r = 0; r < MR; ++r) {
       const float x = ap[r * sai];
@@ -46,8 +59,8 @@ inline void Tile(int k, const float* a, int64_t sai, int64_t sap, const float* b
   }
   for (int r = 0; r < MR; ++r)
     for (int v = 0; v < NV; ++v) {
-      float* out = c + r * ldc + 8 * v;
-      Store(out, acc ? Load(out) + s[r][v] : s[r][v]);
+      float* out = c + r * ldc + L * v;
+      Store<V>(out, acc ? Load<V>(out) + s[r][v] : s[r][v]);
     }
 }
 
@@ -66,8 +79,10 @@ template <int MR>
 void Rows(int n, int k, const float* a, int64_t sai, int64_t sap, const float* b, int64_t ldb,
           float* c, int64_t ldc, bool acc) {
   int j = 0;
-  for (; j + 16 <= n; j += 16) Tile<MR, 2>(k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
-  for (; j + 8 <= n; j += 8) Tile<MR, 1>(k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
+  for (; j + 2 * kVec <= n; j += 2 * kVec) Tile<MR, 2>(k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
+  for (; j + kVec <= n; j += kVec) Tile<MR, 1>(k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
+  if constexpr (kVec > 8)
+    for (; j + 8 <= n; j += 8) Tile<MR, 1, V8>(k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
   if (j < n) Scalar(MR, n - j, k, a, sai, sap, b + j, ldb, c + j, ldc, acc);
 }
 
@@ -90,11 +105,11 @@ void Direct(int m, int n, int k, const float* a, int64_t sai, int64_t sap, const
 }
 
 // The same with column tiles outside and row tiles inside: for Aᵀ·B, where B is the tall operand,
-// each 16-column strip of a k block of B is read from memory once and then from L1.
+// each strip of two vectors' columns of a k block of B is read from memory once and then from L1.
 void DirectColumnsOuter(int m, int n, int k, const float* a, int64_t sai, int64_t sap,
                         const float* b, float* c, bool acc) {
-  for (int j = 0; j < n; j += 16) {
-    const int nr = std::min(16, n - j);
+  for (int j = 0; j < n; j += 2 * kVec) {
+    const int nr = std::min(2 * kVec, n - j);
     Direct(m, nr, k, a, sai, sap, b + j, n, c + j, n, acc);
   }
 }
