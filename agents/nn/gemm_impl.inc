@@ -26,6 +26,9 @@ namespace {
 #define GOAT_GEMM_VECTOR 8
 #endif
 constexpr int kVec = GOAT_GEMM_VECTOR;
+// Rows of C a tile keeps in registers: 2·kRows accumulators (of 32 vector registers with AVX-512,
+// 16 otherwise).
+constexpr int kRows = GOAT_GEMM_VECTOR == 16 ? 8 : 6;
 typedef float V8 __attribute__((vector_size(32)));
 typedef float VW __attribute__((vector_size(4 * GOAT_GEMM_VECTOR)));
 
@@ -91,10 +94,16 @@ void Rows(int n, int k, const float* a, int64_t sai, int64_t sap, const float* b
 void Direct(int m, int n, int k, const float* a, int64_t sai, int64_t sap, const float* b,
             int64_t ldb, float* c, int64_t ldc, bool acc) {
   int i = 0;
-  for (; i + 6 <= m; i += 6) Rows<6>(n, k, a + i * sai, sai, sap, b, ldb, c + i * ldc, ldc, acc);
+  for (; i + kRows <= m; i += kRows) Rows<kRows>(n, k, a + i * sai, sai, sap, b, ldb, c + i * ldc, ldc, acc);
   const float* ai = a + i * sai;
   float* ci = c + i * ldc;
   switch (m - i) {
+    case 11: Rows<11>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
+    case 10: Rows<10>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
+    case 9: Rows<9>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
+    case 8: Rows<8>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
+    case 7: Rows<7>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
+    case 6: Rows<6>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
     case 5: Rows<5>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
     case 4: Rows<4>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
     case 3: Rows<3>(n, k, ai, sai, sap, b, ldb, ci, ldc, acc); break;
