@@ -34,6 +34,7 @@ struct BenchTrainArgs {
   int paper_envs = 50;
   int fast_envs = 0;  // 0: the preset's
   int iterations = 1;
+  int warmup = 1;
   bool torch = true;
   std::string anchor_dir;  // the shared torch-anchor folder
 };
@@ -116,6 +117,9 @@ nlohmann::json Measure(const std::string& layout, const std::string& net, const 
   po.algorithm = "bench";
   po.id_planes = true;
   training::PoolTrainer trainer(c, layout, 1, {std::make_shared<training::ScriptedPartner>("random")}, po);
+  // One untimed iteration first: it touches every buffer's pages (about 1 GB for the paper
+  // cooperator at 200 environments), which later iterations reuse.
+  for (int i = 0; i < a.warmup; ++i) trainer.Iterate();
   double rollout = 0, inference = 0, update = 0;
   for (int i = 0; i < a.iterations; ++i) {
     const training::IterationStats s = trainer.Iterate();
@@ -137,6 +141,7 @@ nlohmann::json Measure(const std::string& layout, const std::string& net, const 
                       {"ppo_epochs", c.ppo_epochs},
                       {"minibatches", c.minibatches},
                       {"iterations", a.iterations},
+                      {"warmup_iterations", a.warmup},
                       {"mflop_per_env_step", flops_per_step / 1e6},
                       {"env_steps_per_s", steps * n / (rollout + update)},
                       {"network_env_steps_per_s", network_rate},
@@ -218,6 +223,8 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
   t->add_option("--iterations", args->iterations, "iterations per case (mean reported)")->capture_default_str()
       ->check(CLI::Range(1, 100));
   args->anchor_dir = DefaultAnchorDir();
+  t->add_option("--warmup", args->warmup, "untimed iterations before the timed ones")->capture_default_str()
+      ->check(CLI::Range(0, 100));
   t->add_option("--torch-anchor", args->anchor_dir, "folder of the tuned PyTorch anchor (torch_mappo.py, setup.sh)")
       ->capture_default_str();
   t->add_flag("!--no-torch", args->torch, "skip the PyTorch comparisons");

@@ -10,15 +10,6 @@ namespace goat::training {
 
 namespace {
 
-// Copies rows [first, first + count) of a [rows, ...] tensor into `out` ([count, ...]).
-void SliceRows(const nn::Tensor& src, int64_t first, int64_t count, nn::Tensor& out) {
-  std::vector<int> shape = src.shape();
-  const int64_t row = src.size() / shape[0];
-  shape[0] = static_cast<int>(count);
-  out.Resize(shape);
-  std::copy(src.data() + first * row, src.data() + (first + count) * row, out.data());
-}
-
 void Sync(const nn::NamedParameters& from, const nn::NamedParameters& to) {
   for (size_t i = 0; i < from.size(); ++i) {
     std::copy_n(from[i].second->value.data(), from[i].second->value.size(), to[i].second->value.data());
@@ -154,7 +145,7 @@ MappoStats Mappo::Update(const std::vector<UpdateTerm>& terms, double entropy_co
           for (size_t g = static_cast<size_t>(s); g < group.size(); g += 2) {
             const int c = group[g];
             const int64_t first = static_cast<int64_t>(c) * rows;
-            SliceRows(b.obs, first, rows, sh.chunk_obs);
+            sh.chunk_obs = nn::Tensor::RowsView(b.obs, first, rows);  // no copy
             const nn::Tensor& out = actor.ForwardSequence(sh.chunk_obs, L, config_.recurrent ? b.h_actor[c] : sh.h0_zero,
                                                           b.start_mask.data() + first);
             sh.d_out.Resize({static_cast<int>(rows), 6});
@@ -170,7 +161,7 @@ MappoStats Mappo::Update(const std::vector<UpdateTerm>& terms, double entropy_co
             ts.ratio += ps.ratio * scale_all;
             ts.clip_fraction += ps.clip_fraction * scale_all;
 
-            SliceRows(b.critic_obs, first, rows, sh.chunk_cobs);
+            sh.chunk_cobs = nn::Tensor::RowsView(b.critic_obs, first, rows);
             const nn::Tensor& v = critic.ForwardSequence(sh.chunk_cobs, L, config_.recurrent ? b.h_critic[c] : sh.h0_zero,
                                                          b.start_mask.data() + first);
             sh.d_v.resize(static_cast<size_t>(rows));

@@ -564,3 +564,38 @@ TEST(Safetensors, FuzzedFilesNeverCrash) {
 
 }  // namespace
 }  // namespace goat::nn
+
+namespace goat::nn {
+namespace {
+
+// Row views share storage; copies of views own theirs; a view cannot grow.
+TEST(TensorView, RowsShareStorageCopiesOwnAndViewsCannotGrow) {
+  Tensor t({4, 3});
+  for (int64_t i = 0; i < t.size(); ++i) t[i] = static_cast<float>(i);
+  Tensor v = Tensor::RowsView(t, 1, 2);
+  EXPECT_TRUE(v.is_view());
+  EXPECT_EQ(v.shape(), (std::vector<int>{2, 3}));
+  EXPECT_EQ(v.data(), t.data() + 3);
+  EXPECT_EQ(v[0], 3.f);
+  t[3] = 30.f;
+  EXPECT_EQ(v[0], 30.f);
+  Tensor copy = v;
+  EXPECT_FALSE(copy.is_view());
+  EXPECT_NE(copy.data(), v.data());
+  t[3] = 3.f;
+  EXPECT_EQ(copy[0], 30.f);
+  Tensor moved = std::move(v);
+  EXPECT_TRUE(moved.is_view());
+  EXPECT_EQ(moved.data(), t.data() + 3);
+  EXPECT_DEATH(moved.Resize({3, 3}), "a view cannot grow");
+  moved.Resize({1, 3});  // shrinking keeps the view
+  EXPECT_EQ(moved.size(), 3);
+  EXPECT_DEATH(Tensor::RowsView(t, 3, 2), "rows out of range");
+  Tensor owned({1});
+  owned = moved;  // assignment from a view copies
+  EXPECT_FALSE(owned.is_view());
+  EXPECT_EQ(owned.size(), 3);
+}
+
+}  // namespace
+}  // namespace goat::nn
