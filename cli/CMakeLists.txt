@@ -15,9 +15,21 @@ goat_add_executable(goat_cli
     cmd_human.cc
     cmd_plot.cc
     cmd_bench_train.cc
+    cmd_bench_startup.cc
     bench_common.cc
+    draw.cc
     files.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_render goat_plot goat_training CLI11::CLI11)
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
 target_compile_definitions(goat_cli PRIVATE GOAT_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+# libgoat_draw.so beside the binary: everything that needs OpenCV (render, plot, heat maps),
+# dlopen'ed by cli/draw.cc the first time a command draws, so other commands start without it.
+add_library(goat_draw MODULE draw_plugin.cc)
+target_link_libraries(goat_draw PRIVATE goat_server_render goat_plot)
+goat_target_settings(goat_draw)
+target_link_options(goat_draw PRIVATE -Wl,--exclude-libs,ALL)
+set_target_properties(goat_draw PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}
+                                           CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+add_dependencies(goat_cli goat_draw)

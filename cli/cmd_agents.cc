@@ -10,9 +10,9 @@
 #include "agents/agent.h"
 #include "agents/eval.h"
 #include "cli/commands.h"
+#include "cli/draw.h"
 #include "cli/files.h"
 #include "server/net/bot.h"
-#include "plot/plot.h"
 #include "game/check.h"
 
 namespace goat::cli {
@@ -116,7 +116,7 @@ int RunEvalMatrix(const EvalArgs& a, const overcooked::Layout& layout) {
   if (a.json) std::printf("%s\n", j.dump().c_str());
   if (!a.out.empty()) WriteAtomic(a.out, j.dump(2) + "\n");
   if (!a.heatmap.empty())
-    plot::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
+    cli::WriteHeatmap(a.heatmap, layout.name() + (layout.old_dynamics() ? " (old dynamics)" : ""), rows, cols, mean, se);
   return 0;
 }
 

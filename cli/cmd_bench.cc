@@ -180,11 +180,15 @@ Runner RegisterBench(CLI::App& app) {
   RegisterBenchServer(*sub, server_runner);
   std::function<int()> train_runner;
   RegisterBenchTrain(*sub, train_runner);
+  std::function<int()> startup_runner;
+  RegisterBenchStartup(*sub, startup_runner);
   CLI::App* server = sub->get_subcommand("server");
   CLI::App* train = sub->get_subcommand("train");
-  return [args, env, server, train, nn_runner, server_runner, train_runner] {
+  CLI::App* startup = sub->get_subcommand("startup");
+  return [args, env, server, train, startup, nn_runner, server_runner, train_runner, startup_runner] {
     if (env->parsed()) return RunBenchEnv(*args);
     if (train->parsed()) return train_runner();
+    if (startup->parsed()) return startup_runner();
     return server->parsed() ? server_runner() : nn_runner();
   };
 }

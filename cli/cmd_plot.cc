@@ -1,4 +1,4 @@
-// goat plot: training curves of a run directory (metrics.jsonl) as a PNG drawn with OpenCV.
+// goat plot: training curves of a run directory (metrics.jsonl) as a PNG (drawn by the plug-in).
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -7,6 +7,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/draw.h"
 #include "game/check.h"
 #include "plot/plot.h"
 
@@ -82,7 +83,7 @@ int RunPlot(const PlotArgs& a) {
     }
   }
   const std::string out = a.out.empty() ? (fs::path(a.run) / "curves.png").string() : a.out;
-  plot::WriteLineCharts(out, panels);
+  cli::WriteLineCharts(out, panels);
   std::printf("{\"png\":\"%s\",\"points\":%zu}\n", out.c_str(), rows.size());
   return 0;
 }

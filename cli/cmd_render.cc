@@ -1,9 +1,10 @@
 // goat render: a saved game (server replay or human-data trial) to MP4 or PNG frames.
 #include <cstdio>
 #include <memory>
+#include <string>
 
 #include "cli/commands.h"
-#include "server/render/replay.h"
+#include "cli/draw.h"
 
 namespace goat::cli {
 
@@ -11,7 +12,9 @@ namespace {
 struct RenderArgs {
   std::string replay;
   std::string out;
-  server::RenderOptions options;
+  int tile = 75;
+  double fps = 0;  // 0: 1000 / tick_ms
+  std::string sprite_dir;
 };
 }  // namespace
 
@@ -24,13 +27,12 @@ Runner RegisterRender(CLI::App& app) {
       "PNG frames");
   sub->add_option("--replay", args->replay, "replay file (JSON lines)")->required();
   sub->add_option("--out", args->out, "game.mp4, game.avi, or a folder for PNG frames (frames/)")->required();
-  sub->add_option("--tile", args->options.tile, "pixels per cell (default 75; multiples of 15 are exact)")
+  sub->add_option("--tile", args->tile, "pixels per cell (default 75; multiples of 15 are exact)")
       ->check(CLI::Range(15, 300));
-  sub->add_option("--fps", args->options.fps, "video frame rate (default 1000 / tick_ms)")->check(CLI::Range(0.1, 240.0));
-  sub->add_option("--sprites", args->options.sprite_dir, "sprite folder (default web_static/sprites)");
+  sub->add_option("--fps", args->fps, "video frame rate (default 1000 / tick_ms)")->check(CLI::Range(0.1, 240.0));
+  sub->add_option("--sprites", args->sprite_dir, "sprite folder (default web_static/sprites)");
   return [args] {
-    server::Replay r = server::ReadReplay(args->replay);
-    std::fprintf(stderr, "%s\n", server::RenderReplay(r, args->out, args->options).c_str());
+    std::fprintf(stderr, "%s\n", RenderReplayFile(args->replay, args->out, args->tile, args->fps, args->sprite_dir).c_str());
     return 0;
   };
 }

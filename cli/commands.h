@@ -18,6 +18,7 @@ Runner RegisterPlot(CLI::App& app);
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner);
+void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);

@@ -21,6 +21,8 @@ function(goat_target_settings target)
   target_compile_options(${target} PRIVATE ${GOAT_WARNINGS})
   # φ must be reproduced bit for bit: never let the compiler reassociate floating point.
   target_compile_options(${target} PRIVATE -fno-fast-math -ffp-contract=off)
+  # Position-independent code without the cost of symbol interposition (calls stay direct).
+  target_compile_options(${target} PRIVATE -fno-semantic-interposition)
   if(CMAKE_BUILD_TYPE STREQUAL "Release")
     target_compile_options(${target} PRIVATE -O3)
   endif()

@@ -55,6 +55,9 @@ goat_add_test(server_render_tests
   SOURCES server/render_test.cc
   DEPS goat_server_render goat_plot
   LABELS unit)
+add_test(NAME cli_startup_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/startup_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_startup_contract PROPERTIES TIMEOUT 120 LABELS "unit;cli")
 add_test(NAME cli_serve_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
