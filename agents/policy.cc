@@ -258,12 +258,8 @@ void LatentRecurrentActor::Init(Rng& rng) {
   head_.InitOrthogonal(0.01f, rng);
 }
 
-const Tensor& LatentRecurrentActor::ForwardSequence(const Tensor& obs, const Tensor& side, int T,
-                                                    const float* masks) {
+const Tensor& LatentRecurrentActor::Fused(const Tensor& obs, const Tensor& side) {
   const int N = obs.dim(0), H = hidden_;
-  GOAT_CHECK(T > 0 && N % T == 0 && side.dim(0) == N, "LatentRecurrentActor: batch must be T x B");
-  const int B = N / T;
-  T_ = T;
   const Tensor& phi = trunk_.Forward(obs);
   side1_.Forward(side, t_[0]);
   sr1_.Forward(t_[0], t_[1]);
@@ -273,16 +269,24 @@ const Tensor& LatentRecurrentActor::ForwardSequence(const Tensor& obs, const Ten
   Tensor& cat = t_[5];
   cat.Resize({N, 2 * H});
   for (int n = 0; n < N; ++n) {
-    std::copy(phi.data() + static_cast<int64_t>(n) * H,
-              phi.data() + static_cast<int64_t>(n + 1) * H,
+    std::copy(phi.data() + static_cast<int64_t>(n) * H, phi.data() + static_cast<int64_t>(n + 1) * H,
               cat.data() + static_cast<int64_t>(n) * 2 * H);
-    std::copy(t_[4].data() + static_cast<int64_t>(n) * H,
-              t_[4].data() + static_cast<int64_t>(n + 1) * H,
+    std::copy(t_[4].data() + static_cast<int64_t>(n) * H, t_[4].data() + static_cast<int64_t>(n + 1) * H,
               cat.data() + static_cast<int64_t>(n) * 2 * H + H);
   }
   fuse_.Forward(cat, t_[6]);
   fr_.Forward(t_[6], t_[7]);
   fuse_ln_.Forward(t_[7], t_[8]);
+  return t_[8];
+}
+
+const Tensor& LatentRecurrentActor::ForwardSequence(const Tensor& obs, const Tensor& side, int T,
+                                                    const float* masks) {
+  const int N = obs.dim(0), H = hidden_;
+  GOAT_CHECK(T > 0 && N % T == 0 && side.dim(0) == N, "LatentRecurrentActor: batch must be T x B");
+  const int B = N / T;
+  T_ = T;
+  Fused(obs, side);
   Reshaped(t_[8], {T, B, H}, t_[9]);
   h0_.Resize({B, H});
   h0_.SetZero();
@@ -298,27 +302,11 @@ void LatentRecurrentActor::Step(const Tensor& obs, const Tensor& side, Tensor& h
   const int B = obs.dim(0), H = hidden_;
   GOAT_CHECK(side.dim(0) == B && h.size() == static_cast<int64_t>(B) * H,
              "LatentRecurrentActor::Step: batch shapes");
-  const Tensor& phi = trunk_.Forward(obs);
-  side1_.Forward(side, t_[0]);
-  sr1_.Forward(t_[0], t_[1]);
-  side2_.Forward(t_[1], t_[2]);
-  sr2_.Forward(t_[2], t_[3]);
-  side_ln_.Forward(t_[3], t_[4]);
-  Tensor& cat = t_[5];
-  cat.Resize({B, 2 * H});
-  for (int n = 0; n < B; ++n) {
-    std::copy(phi.data() + static_cast<int64_t>(n) * H, phi.data() + static_cast<int64_t>(n + 1) * H,
-              cat.data() + static_cast<int64_t>(n) * 2 * H);
-    std::copy(t_[4].data() + static_cast<int64_t>(n) * H, t_[4].data() + static_cast<int64_t>(n + 1) * H,
-              cat.data() + static_cast<int64_t>(n) * 2 * H + H);
-  }
-  fuse_.Forward(cat, t_[6]);
-  fr_.Forward(t_[6], t_[7]);
-  fuse_ln_.Forward(t_[7], t_[8]);
+  const Tensor& fused = Fused(obs, side);
   if (masks)
     for (int b = 0; b < B; ++b)
       if (masks[b] == 0.f) std::fill(h.data() + static_cast<int64_t>(b) * H, h.data() + static_cast<int64_t>(b + 1) * H, 0.f);
-  gru_.Step(t_[8], h, hl_);
+  gru_.Step(fused, h, hl_);
   std::copy(hl_.data(), hl_.data() + hl_.size(), h.data());
   gru_ln_.Forward(hl_, t_[12]);
   head_.Forward(t_[12], out);

@@ -108,6 +108,8 @@ class LatentRecurrentActor : public nn::Module {
   int hidden() const { return hidden_; }
 
  private:
+  // Trunk features and the side-input MLP fused: [N, hidden] (t_[8]).
+  const nn::Tensor& Fused(const nn::Tensor& obs, const nn::Tensor& side);
   int hidden_;
   ConvTrunk trunk_;
   nn::Linear side1_, side2_, fuse_, head_;

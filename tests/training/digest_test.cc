@@ -16,24 +16,13 @@
 
 #include "agents/nn/gemm.h"
 #include "tests/support/data.h"
+#include "tests/support/train_config.h"
 #include "training/self_play.h"
 
 namespace goat::training {
 namespace {
 
-TrainConfig Tiny(bool recurrent, int threads) {
-  TrainConfig c;
-  c.envs = 3;
-  c.episode_length = 20;
-  c.chunk_length = 10;
-  c.ppo_epochs = 2;
-  c.conv_channels = {4, 8, 4};
-  c.hidden = 16;
-  c.recurrent = recurrent;
-  c.threads = threads;
-  c.shaping_horizon = 1000;
-  return c;
-}
+TrainConfig Tiny(bool recurrent, int threads) { return goat::testing::TinyTrainConfig(recurrent, threads); }
 
 uint64_t Fnv(uint64_t h, const void* p, size_t n) {
   const auto* b = static_cast<const unsigned char*>(p);

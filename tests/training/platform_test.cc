@@ -10,6 +10,7 @@
 #include "game/check.h"
 #include "game/encodings.h"
 #include "game/env.h"
+#include "tests/support/train_config.h"
 #include "training/evaluation.h"
 #include "training/mappo.h"
 #include "training/rollout.h"
@@ -21,16 +22,8 @@ namespace {
 namespace ov = goat::overcooked;
 
 TrainConfig Tiny(bool recurrent, int threads = 1) {
-  TrainConfig c;
-  c.envs = 30;
-  c.episode_length = 20;
-  c.chunk_length = 10;
+  TrainConfig c = goat::testing::TinyTrainConfig(recurrent, threads, 30);
   c.ppo_epochs = 1;
-  c.conv_channels = {4, 8, 4};
-  c.hidden = 16;
-  c.recurrent = recurrent;
-  c.threads = threads;
-  c.shaping_horizon = 1000;
   return c;
 }
 

@@ -7,24 +7,13 @@
 #include <nlohmann/json.hpp>
 
 #include "game/check.h"
+#include "tests/support/train_config.h"
 #include "training/self_play.h"
 
 namespace goat::training {
 namespace {
 
-TrainConfig Tiny(bool recurrent, int threads = 1) {
-  TrainConfig c;
-  c.envs = 3;
-  c.episode_length = 20;
-  c.chunk_length = 10;
-  c.ppo_epochs = 2;
-  c.conv_channels = {4, 8, 4};
-  c.hidden = 16;
-  c.recurrent = recurrent;
-  c.threads = threads;
-  c.shaping_horizon = 1000;
-  return c;
-}
+TrainConfig Tiny(bool recurrent, int threads = 1) { return goat::testing::TinyTrainConfig(recurrent, threads); }
 
 // The stats without wall-clock timings.
 std::string Deterministic(const IterationStats& s) {
