@@ -52,7 +52,7 @@ TEST(SelfPlay, ResumedRunEndsWhereAnUninterruptedOneDoes) {
     for (int i = 0; i < 3; ++i) straight.Iterate();
     SelfPlayTrainer first(Tiny(recurrent), "cramped_room", 3);
     first.Iterate();
-    const std::string dir = testing::TempDir() + "/goat-sp-resume-" + (recurrent ? "r" : "f");
+    const std::string dir = ::testing::TempDir() + "/goat-sp-resume-" + (recurrent ? "r" : "f");
     std::filesystem::remove_all(dir);
     first.SaveState(dir);
     SelfPlayTrainer resumed(Tiny(recurrent), "cramped_room", 3);
