@@ -185,6 +185,22 @@ TEST(Rollout, LatentPartnerActsOnItsOwnZPerEnvironment) {
   ASSERT_EQ(decoder->steps_seen.size(), 60u);
   for (int t = 0; t < 10; ++t)
     for (int e = 0; e < 6; ++e) EXPECT_EQ(decoder->steps_seen[t * 6 + e], t + 1);
+  // The partner's own self-play (GOAT §2.6: not counted in the budget): both seats the latent
+  // policy, each seat with its own z and its own state row.
+  EpisodePlan self;
+  for (int e = 0; e < 6; ++e) {
+    self.seats.push_back({0, 0});
+    self.z.push_back({std::vector<float>{1.f, 0.f}, std::vector<float>{3.f, 0.f}});
+  }
+  decoder->steps_seen.clear();
+  const RolloutResult sp = engine.Run(self, {&latent}, nullptr, nullptr, ro, rng);
+  for (int t = 0; t < 10; ++t)
+    for (int e = 0; e < 6; ++e) {
+      EXPECT_EQ(sp.actions[(static_cast<size_t>(t) * 6 + e) * 2], 1);
+      EXPECT_EQ(sp.actions[(static_cast<size_t>(t) * 6 + e) * 2 + 1], 3);
+    }
+  EXPECT_EQ(decoder->steps_seen.size(), 120u);  // 12 rows a step
+  EXPECT_EQ(decoder->steps_seen.back(), 10);
   // A latent policy without latents, or with the wrong size, is refused.
   EpisodePlan bad = plan;
   bad.z.clear();
