@@ -67,6 +67,14 @@ goat_add_test(training_unit_tests
           support/data.cc
   DEPS goat_training nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
+if(GOAT_SANITIZE)
+  set(GOAT_BUILD_FLAVOUR sanitize)
+elseif(CMAKE_BUILD_TYPE STREQUAL "Release")
+  set(GOAT_BUILD_FLAVOUR release)
+else()
+  set(GOAT_BUILD_FLAVOUR ${CMAKE_BUILD_TYPE})
+endif()
+target_compile_definitions(training_unit_tests PRIVATE GOAT_BUILD_FLAVOUR="${GOAT_BUILD_FLAVOUR}")
 add_test(NAME cli_train_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_SOURCE_DIR}/data)

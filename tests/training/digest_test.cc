@@ -4,6 +4,7 @@
 // before the training platform (rollout / buffer / mappo / run) replaced SelfPlayTrainer; a
 // change that alters any number of these runs must say so and record new digests on purpose:
 //   GOAT_WRITE_DIGESTS=1 GOAT_GEMM=<kernel> build/tests/training_unit_tests --gtest_filter='Digest*'
+// (the sanitizer build's digests were recorded the same way from that trainer's sanitizer build).
 #include <gtest/gtest.h>
 
 #include <cstdint>
@@ -106,8 +107,19 @@ const char* kCases[] = {"sp_ff", "sp_rnn", "sp_ff_mb3_random_start_bonus", "bcrl
 
 std::string GoldenPath() { return goat::testing::DataPath("golden/training_digests.json"); }
 
+// The GEMM kernels sum in different orders, and the optimisation level decides which a·b + c the
+// compiler fuses, so digests are kept per kernel for the two builds `make test` runs: Release
+// ("avx512", …) and the sanitizer build at -O1 ("sanitize/avx512", …).
+std::string DigestKey() {
+  const std::string flavour = GOAT_BUILD_FLAVOUR;
+  return flavour == "release" ? std::string(nn::GemmKernel()) : flavour + "/" + nn::GemmKernel();
+}
+
 TEST(Digest, TinyRunsEndWithTheRecordedWeightsOnAnyThreadCount) {
-  const std::string kernel = nn::GemmKernel();
+  const std::string flavour = GOAT_BUILD_FLAVOUR;
+  if (flavour != "release" && flavour != "sanitize")
+    GTEST_SKIP() << "digests are pinned for the Release and sanitizer builds, not for this " << flavour << " build";
+  const std::string kernel = DigestKey();
   if (std::getenv("GOAT_WRITE_DIGESTS")) {
     nlohmann::json all = nlohmann::json::object();
     if (std::filesystem::exists(GoldenPath())) all = nlohmann::json::parse(std::ifstream(GoldenPath()));
