@@ -103,26 +103,6 @@ namespace {
 // backward pass rebuilds each block from the input rather than keeping the forward's copy.
 constexpr int kBlockCells = 256;
 
-// Calls tap(block row, kernel tap kx·3+ky, input cell) for every in-bounds 3×3 tap of every cell of
-// samples [n0, n1) of an [N, X, Y] grid (zero padding 1); input cells are numbered (n·X + x)·Y + y,
-// block rows from 0 at sample n0.
-template <typename Tap>
-void ForEachTap(int n0, int n1, int X, int Y, Tap&& tap) {
-  int64_t row = 0;
-  for (int n = n0; n < n1; ++n)
-    for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j, ++row)
-        for (int kx = 0; kx < 3; ++kx) {
-          int si = i + kx - 1;
-          if (si < 0 || si >= X) continue;
-          for (int ky = 0; ky < 3; ++ky) {
-            int sj = j + ky - 1;
-            if (sj < 0 || sj >= Y) continue;
-            tap(row, kx * 3 + ky, (static_cast<int64_t>(n) * X + si) * Y + sj);
-          }
-        }
-}
-
 }  // namespace
 
 int Conv2d3x3::SamplesPerBlock(const Tensor& x) {
@@ -136,17 +116,23 @@ void Conv2d3x3::Im2Col(const Tensor& x, int n0, int n1, Matrix& col) const {
   col.resize(static_cast<int64_t>(n1 - n0) * X * Y, 9 * C);
   const float* src = x.data();
   float* row = col.data();
+  // The three ky taps of one kx are neighbouring cells of one grid row, so the in-grid ones are
+  // one contiguous run of the input (channels-last) and of the column row: one copy each.
   for (int n = n0; n < n1; ++n)
     for (int i = 0; i < X; ++i)
-      for (int j = 0; j < Y; ++j)
-        for (int kx = 0; kx < 3; ++kx)
-          for (int ky = 0; ky < 3; ++ky, row += C) {
-            const int si = i + kx - 1, sj = j + ky - 1;
-            if (si >= 0 && si < X && sj >= 0 && sj < Y)
-              std::copy_n(src + ((static_cast<int64_t>(n) * X + si) * Y + sj) * C, C, row);
-            else
-              std::fill_n(row, C, 0.f);
+      for (int j = 0; j < Y; ++j) {
+        const int lo = j == 0 ? 1 : 0, hi = j == Y - 1 ? 2 : 3;  // in-grid ky in [lo, hi)
+        for (int kx = 0; kx < 3; ++kx, row += 3 * C) {
+          const int si = i + kx - 1;
+          if (si < 0 || si >= X) {
+            std::fill_n(row, 3 * C, 0.f);
+            continue;
           }
+          if (lo > 0) std::fill_n(row, C, 0.f);
+          std::copy_n(src + ((static_cast<int64_t>(n) * X + si) * Y + (j - 1 + lo)) * C, (hi - lo) * C, row + lo * C);
+          if (hi < 3) std::fill_n(row + 2 * C, C, 0.f);
+        }
+      }
 }
 
 void Conv2d3x3::Forward(const Tensor& x, Tensor& y) {
@@ -208,11 +194,22 @@ void Conv2d3x3::Backward(const Tensor& dy, Tensor* dx) {
     Gemm(false, false, rows, 9 * C, out_, dyb, w_tap_.data(), dcol_.data(), false);
     float* d = dx->data();
     const float* src = dcol_.data();
-    ForEachTap(n0, n1, X, Y, [&](int64_t row, int k, int64_t in) {
-      const float* r = src + row * 9 * C + static_cast<int64_t>(k) * C;
-      float* t = d + in * C;
-      for (int c = 0; c < C; ++c) t[c] += r[c];
-    });
+    // Each (cell, kx) adds its in-grid ky taps to neighbouring input cells: one run of (hi − lo)·C
+    // sums (every input element still receives its terms in the same order).
+    int64_t row = 0;
+    for (int n = n0; n < n1; ++n)
+      for (int i = 0; i < X; ++i)
+        for (int j = 0; j < Y; ++j, ++row) {
+          const int lo = j == 0 ? 1 : 0, hi = j == Y - 1 ? 2 : 3;
+          for (int kx = 0; kx < 3; ++kx) {
+            const int si = i + kx - 1;
+            if (si < 0 || si >= X) continue;
+            const float* r = src + row * 9 * C + static_cast<int64_t>(kx * 3 + lo) * C;
+            float* t = d + ((static_cast<int64_t>(n) * X + si) * Y + (j - 1 + lo)) * C;
+            const int len = (hi - lo) * C;
+            for (int c = 0; c < len; ++c) t[c] += r[c];
+          }
+        }
   }
   float* gw = w_->grad.data();
   for (int o = 0; o < out_; ++o)
