@@ -124,7 +124,8 @@ void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner) {
   s->footer(
       "Keys: runs, commands [{command, wall_ms {min, median, max}, peak_rss_mib {min, median, max}}] for /bin/true "
       "(the floor), goat --help, goat layouts, goat agents list, a one-step goat simulate and goat plot (the one that "
-      "draws). Every command reads /dev/null as stdin.");
+      "draws). Every command reads /dev/null as stdin. peak_rss_mib is wait4's high-water mark, which "
+      "includes the spawning process's pages before exec: the /bin/true row shows that floor (about 5 MiB).");
   s->add_option("--runs", args->runs, "runs per command (after one warm-up)")->capture_default_str();
   runner = [args, s] { return s->parsed() ? RunBenchStartup(*args) : -1; };
 }
