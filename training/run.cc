@@ -82,9 +82,11 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
   };
   char buf[512];
   if (o.resume) {
+    // From the newest complete checkpoint, or from the start when none was written; either way
+    // the metrics of iterations past it are dropped (they are redone).
     const std::string latest = run.Latest();
-    if (!latest.empty()) {
-      trainer.LoadState(latest);
+    if (!latest.empty()) trainer.LoadState(latest);
+    {
       std::stringstream kept;
       std::istringstream lines(ReadAll(metrics_path.string()));
       std::string line;
@@ -92,7 +94,7 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
         nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
         if (!j.is_discarded() && j.value("iteration", int64_t{0}) <= trainer.iteration()) kept << line << "\n";
       }
-      WriteAtomic(metrics_path, kept.str());
+      if (std::filesystem::exists(metrics_path)) WriteAtomic(metrics_path, kept.str());
       std::snprintf(buf, sizeof buf, "resuming %s from iteration %lld (%lld env steps)\n", run.dir().c_str(),
                     static_cast<long long>(trainer.iteration()), static_cast<long long>(trainer.env_steps()));
       log(buf);

@@ -108,6 +108,12 @@ PY
 "$goat" train sp --out "$work/smoke_split" --resume --iterations 1 > /dev/null 2>&1 || fail "smoke_sp resume"
 cmp -s "$work/smoke_straight/checkpoints/it_000003/model.safetensors" "$work/smoke_split/checkpoints/it_000003/model.safetensors" \
   || fail "smoke_sp resumed run ends with other weights"
+# A run stopped before its first checkpoint resumes from the start without duplicate metrics.
+cp -r "$work/smoke_split" "$work/smoke_nockpt" && rm -rf "$work/smoke_nockpt/checkpoints/"*
+"$goat" train sp --out "$work/smoke_nockpt" --resume --iterations 3 > /dev/null 2>&1 || fail "resume without checkpoints"
+cmp -s "$work/smoke_straight/checkpoints/it_000003/model.safetensors" "$work/smoke_nockpt/checkpoints/it_000003/model.safetensors" \
+  || fail "resume without checkpoints ends with other weights"
+[[ "$(grep -c '"iteration":1,' "$work/smoke_nockpt/metrics.jsonl")" == 1 ]] || fail "duplicate metrics after a resume from scratch"
 python3 - "$work/smoke_straight" <<'PY' || fail "smoke_sp run files"
 import json, sys
 d = sys.argv[1]
