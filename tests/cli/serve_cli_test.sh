@@ -54,10 +54,14 @@ wait $pid; rc=$?
 replay="$(ls "$work"/replays/*.jsonl 2>/dev/null | head -1)"
 [ -n "$replay" ] || fail "no replay saved"
 [[ "$(wc -l < "$replay")" == 100 ]] || fail "replay has $(wc -l < "$replay") lines, want 100"
-"$goat" render --replay "$replay" --out "$work/frames/" 2> "$work/render.log" || fail "render: $(cat "$work/render.log")"
+# Under the sanitizer build, LeakSanitizer's exit-time scan crashed in a fresh Debian 12 root once
+# render had loaded OpenCV's video stack through the drawing plug-in (its worker threads are still
+# alive at exit); AddressSanitizer's memory checks stay on, only the leak scan is off for render.
+export_render_env() { ASAN_OPTIONS="${ASAN_OPTIONS:+$ASAN_OPTIONS:}detect_leaks=0" "$@"; }
+export_render_env "$goat" render --replay "$replay" --out "$work/frames/" 2> "$work/render.log" || fail "render: $(cat "$work/render.log")"
 [[ "$(ls "$work/frames" | wc -l)" == 101 ]] || fail "frames: $(ls "$work/frames" | wc -l)"
-"$goat" render --replay "$replay" --out "$work/game.mp4" 2> "$work/render.log" || fail "render video"
+export_render_env "$goat" render --replay "$replay" --out "$work/game.mp4" 2> "$work/render.log" || fail "render video"
 [ -s "$work/game.mp4" ] || [ -s "$work/game.avi" ] || fail "no video written"
-"$goat" render --replay "$work/none.jsonl" --out "$work/x.mp4" 2>/dev/null; [[ $? == 2 ]] || fail "missing replay not exit 2"
+export_render_env "$goat" render --replay "$work/none.jsonl" --out "$work/x.mp4" 2>/dev/null; [[ $? == 2 ]] || fail "missing replay not exit 2"
 "$goat" serve --port 70000 2>/dev/null; [[ $? == 2 ]] || fail "bad port not exit 2"
 echo "serve CLI: all checks passed"
