@@ -156,8 +156,7 @@ RolloutResult RolloutEngine::Run(const EpisodePlan& plan, const std::vector<Part
   if (opt.record_actions) res.actions.reserve(static_cast<size_t>(T) * E * 2);
   for (int e = 0; e < E; ++e) res.envs[e].seats = plan.seats[e];
   const int hidden = learner && learner->actor ? learner->actor->config().hidden : 0;
-  nn::Tensor h_a({std::max(N, 1), std::max(hidden, 1)}), h_c({std::max(N, 1), std::max(hidden, 1)});
-  nn::Tensor obs_t, cobs_t, logits, logp_t, v_t;
+  nn::Tensor h_a, h_c, obs_t, cobs_t, logits, logp_t, v_t;
   if (N > 0) {
     h_a.Resize({N, hidden});
     h_c.Resize({N, learner->critic->config().hidden});

@@ -59,11 +59,7 @@ nlohmann::json EvaluateTrainer(Trainer& trainer, const std::vector<EvalPartner>&
   nlohmann::json by = nlohmann::json::object();
   std::vector<double> all;
   for (size_t j = 0; j < ev.size(); ++j) {
-    auto seat_mean = [](const SeatEval& s) {
-      double m = 0;
-      for (double r : s.returns) m += r;
-      return s.returns.empty() ? 0.0 : m / static_cast<double>(s.returns.size());
-    };
+    auto seat_mean = [](const SeatEval& s) { return agents::Summarize(s.returns).mean; };
     by[partners[j].name] = {{"mean", ev[j].mean}, {"stderr", ev[j].stderr_},
                             {"seat0", seat_mean(ev[j].seat[0])}, {"seat1", seat_mean(ev[j].seat[1])},
                             {"episodes", 2 * per_seat}};
