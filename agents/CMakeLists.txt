@@ -12,6 +12,7 @@ goat_add_library(goat_agents
     nn/gemm_generic.cc
     nn/gemm_avx2.cc
     nn/gemm_avx512.cc
+    nn/gemm_bf16.cc
     policy.cc
     scripted.cc
     registry.cc
@@ -28,5 +29,7 @@ goat_add_library(goat_agents
 # FMA, a·b + c is contracted to one fused multiply-add (ISO C++ mode leaves it off by default).
 set_source_files_properties(nn/gemm_generic.cc PROPERTIES COMPILE_OPTIONS "-Wno-psabi")
 set_source_files_properties(nn/gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma;-ffp-contract=fast")
+set_source_files_properties(nn/gemm_bf16.cc PROPERTIES COMPILE_OPTIONS
+                            "-mavx512f;-mavx512bw;-mavx512vl;-mavx512dq;-mavx512bf16;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")
 set_source_files_properties(nn/gemm_avx512.cc PROPERTIES COMPILE_OPTIONS
                             "-mavx512f;-mavx512dq;-mavx2;-mfma;-ffp-contract=fast;-Wno-maybe-uninitialized;-Wno-uninitialized")

@@ -36,6 +36,7 @@ struct BenchTrainArgs {
   int iterations = 1;
   int warmup = 1;
   bool torch = true;
+  bool bf16 = true;        // also measure with bfloat16 products where the CPU has them
   std::string anchor_dir;  // the shared torch-anchor folder
 };
 
@@ -105,8 +106,9 @@ nlohmann::json Anchor(const std::string& dir, int threads, const TunedLibs& libs
 }
 
 nlohmann::json Measure(const std::string& layout, const std::string& net, const BenchTrainArgs& a, double peak,
-                       const TunedLibs& libs) {
+                       const TunedLibs& libs, const std::string& matmul) {
   training::TrainConfig c = training::LoadTrainConfig(net);
+  c.matmul = matmul;
   const int envs = net == "paper" ? a.paper_envs : a.fast_envs;
   if (envs > 0) c.envs = envs;
   c.threads = a.threads;
@@ -152,7 +154,7 @@ nlohmann::json Measure(const std::string& layout, const std::string& net, const 
                       {"inference_s", inference / n},
                       {"env_s", (rollout - inference) / n},
                       {"update_s", update / n}};
-  if (a.torch && libs.ok()) {
+  if (matmul == "fp32" && a.torch && libs.ok()) {
     const overcooked::Layout& L = trainer.layout();
     nlohmann::json t = TorchSameWork(c, a.threads, L.width(), L.height(), libs);
     j["torch_same_work"] = t;
@@ -168,7 +170,10 @@ int RunBenchTrain(const BenchTrainArgs& a) {
   ThreadPool pool(a.threads);
   const double peak = GemmPeakGflops(pool, 1.0);
   const TunedLibs libs = a.torch ? FindTunedLibs(a.anchor_dir) : TunedLibs{};
-  nlohmann::json out = {{"threads", a.threads}, {"gemm_peak_gflops", peak}, {"gemm_kernel", nn::GemmKernel()}};
+  nlohmann::json out = {{"threads", a.threads},
+                        {"gemm_peak_gflops", peak},
+                        {"gemm_kernel", nn::GemmKernel()},
+                        {"bf16_supported", nn::Bf16Supported()}};
   // The server's path in the same run: the paper actor at batch 1 (Counter Circuit).
   {
     const overcooked::Layout L = overcooked::Layout::Load("counter_circuit_o_1order");
@@ -186,10 +191,18 @@ int RunBenchTrain(const BenchTrainArgs& a) {
   for (const std::string& layout : a.layouts) {
     nlohmann::json per = nlohmann::json::object();
     for (const std::string& net : a.networks) {
-      per[net] = Measure(layout, net, a, peak, libs);
-      if (net == "paper" && layout == "counter_circuit_o_1order" && anchor.is_object())
-        per[net]["ratio_to_anchor"] =
-            per[net]["network_env_steps_per_s"].get<double>() / anchor["mappo_env_steps_per_s"].get<double>();
+      per[net] = Measure(layout, net, a, peak, libs, "fp32");
+      if (a.bf16 && nn::Bf16Supported()) {
+        nlohmann::json b = Measure(layout, net, a, peak, libs, "bf16");
+        b["speedup_over_fp32"] =
+            b["network_env_steps_per_s"].get<double>() / per[net]["network_env_steps_per_s"].get<double>();
+        per[net]["bf16"] = b;
+      }
+      const bool anchored = net == "paper" && layout == "counter_circuit_o_1order" && anchor.is_object();
+      for (nlohmann::json* m : {&per[net], per[net].contains("bf16") ? &per[net]["bf16"] : nullptr})
+        if (anchored && m)
+          (*m)["ratio_to_anchor"] =
+              (*m)["network_env_steps_per_s"].get<double>() / anchor["mappo_env_steps_per_s"].get<double>();
     }
     out[layout] = per;
   }
@@ -212,7 +225,9 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
       "fraction_of_limit (against gemm_peak_gflops), rollout_s, inference_s, env_s, update_s, torch_same_work "
       "(tools/bench_train_torch.py with OpenBLAS-OpenMP + jemalloc, same sizes) and ratio_to_torch_same_work, and "
       "for the paper network on Counter Circuit ratio_to_anchor. One learner seat per environment (a scripted "
-      "random partner in the other), critic with policy-id planes.");
+      "random partner in the other), critic with policy-id planes. Where the CPU has AVX512_BF16, each network "
+      "is measured again with \"matmul\": \"bf16\" (the same keys under \"bf16\", with speedup_over_fp32; its "
+      "fraction_of_limit is still against the fp32 GEMM peak, so it can pass 1).");
   t->add_option("--threads", args->threads, "threads")->capture_default_str();
   t->add_option("--layouts", args->layouts, "layouts")->capture_default_str()->delimiter(',');
   t->add_option("--networks", args->networks, "paper and/or fast")->capture_default_str()->delimiter(',');
@@ -228,6 +243,7 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
   t->add_option("--torch-anchor", args->anchor_dir, "folder of the tuned PyTorch anchor (torch_mappo.py, setup.sh)")
       ->capture_default_str();
   t->add_flag("!--no-torch", args->torch, "skip the PyTorch comparisons");
+  t->add_flag("!--no-bf16", args->bf16, "skip the bfloat16 measurements");
   runner = [args, t] { return t->parsed() ? RunBenchTrain(*args) : -1; };
 }
 

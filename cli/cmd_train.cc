@@ -34,6 +34,7 @@ struct TrainArgs {
   bool resume = false;
   int64_t iterations = 0;  // 0: until the preset's env_steps
   int threads = 0;
+  std::string matmul;   // empty: the preset's
   std::string partner;  // bcrl: the frozen partner's checkpoint
 };
 
@@ -46,7 +47,8 @@ int RunTrainSp(const TrainArgs& a) {
   training::RunDirectory run = [&] {
     if (a.resume) return training::RunDirectory::Open(dir);
     const std::string preset = !a.preset.empty() ? a.preset : bcrl ? "fast" : "fast_sp";
-    const training::TrainConfig cfg = training::LoadTrainConfig(preset);
+    training::TrainConfig cfg = training::LoadTrainConfig(preset);
+    if (!a.matmul.empty()) cfg.matmul = a.matmul;
     if (!a.partner.empty()) agents::LoadCheckpoint(a.partner);  // a bad partner fails before the run exists
     nlohmann::json r = {{"command", bcrl ? "train bcrl" : "train sp"}, {"layout", a.layout}, {"seed", a.seed},
                         {"preset", preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
@@ -55,6 +57,9 @@ int RunTrainSp(const TrainArgs& a) {
   }();
   training::TrainConfig cfg = run.config();
   if (a.threads > 0) cfg.threads = a.threads;
+  if (!a.matmul.empty() && a.matmul != cfg.matmul)
+    throw InputError("--matmul " + a.matmul + ": the run in " + dir.string() + " trains with \"" + cfg.matmul +
+                     "\" (part of its config; start a new run to change it)");
   const std::string layout = run.info()["layout"].get<std::string>();
   const uint64_t seed = run.info()["seed"].get<uint64_t>();
   std::unique_ptr<training::Trainer> trainer;
@@ -174,6 +179,9 @@ Runner RegisterTrain(CLI::App& app) {
   sp->add_option("--iterations", args->iterations, "stop after this many more iterations (default: the preset's env_steps)")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   sp->add_option("--threads", args->threads, "threads (default: the preset's)")->check(CLI::Range(1, 256));
+  sp->add_option("--matmul", args->matmul,
+                 "convolution products: fp32, or bf16 (bfloat16 operands, fp32 sums; AVX512_BF16 CPUs; default: the preset's)")
+      ->check(CLI::IsMember({"fp32", "bf16"}));
   auto bcrl_args = std::make_shared<TrainArgs>();
   CLI::App* rl = sub->add_subcommand(
       "bcrl", "BC+RL: a cooperator trained with MAPPO against a frozen partner (e.g. a BC checkpoint), "
@@ -187,6 +195,9 @@ Runner RegisterTrain(CLI::App& app) {
   rl->add_option("--iterations", bcrl_args->iterations, "stop after this many more iterations")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   rl->add_option("--threads", bcrl_args->threads, "threads (default: the preset's)")->check(CLI::Range(1, 256));
+  rl->add_option("--matmul", bcrl_args->matmul,
+                 "convolution products: fp32, or bf16 (bfloat16 operands, fp32 sums; AVX512_BF16 CPUs; default: the preset's)")
+      ->check(CLI::IsMember({"fp32", "bf16"}));
   auto bc = std::make_shared<BcArgs>();
   CLI::App* b = sub->add_subcommand(
       "bc", "Behaviour cloning on human games: MLP on the 96 features, best validation accuracy kept");

@@ -115,6 +115,10 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.gae_lambda = num(k, v, 0, 1);
     } else if (k == "value_norm") {
       c.value_norm = boolean(k, v);
+    } else if (k == "matmul") {
+      if (!v.is_string() || (v.get<std::string>() != "fp32" && v.get<std::string>() != "bf16"))
+        Fail(source, k, "must be \"fp32\" or \"bf16\"");
+      c.matmul = v.get<std::string>();
     } else if (k == "policy_id_planes") {
       c.policy_id_planes = boolean(k, v);
     } else if (k == "log_interval") {
@@ -182,6 +186,7 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"gamma", c.gamma},
             {"gae_lambda", c.gae_lambda},
             {"value_norm", c.value_norm},
+            {"matmul", c.matmul},
             {"policy_id_planes", c.policy_id_planes},
             {"log_interval", c.log_interval},
             {"checkpoint_interval", c.checkpoint_interval},

@@ -37,6 +37,9 @@ struct TrainConfig {
   double max_grad_norm = 10;
   double gamma = 0.99, gae_lambda = 0.95;
   bool value_norm = true;
+  // Matrix products of the convolutions during training (rollout inference and update): "fp32",
+  // or "bf16" (bfloat16 operands, fp32 sums; AVX512_BF16 CPUs only — elsewhere fp32 with a warning).
+  std::string matmul = "fp32";
   // Pool training (§2.1.1): the critic sees each seat's policy id as a constant plane ((k+1)/n for
   // pool member k of n, −1 for the learner): 54 input planes instead of 52.
   bool policy_id_planes = true;

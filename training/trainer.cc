@@ -1,10 +1,12 @@
 #include "training/trainer.h"
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
+#include "agents/nn/gemm.h"
 #include "agents/nn/safetensors.h"
 #include "game/check.h"
 #include "game/encodings.h"
@@ -66,6 +68,18 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
                                          const std::vector<float>& id_planes,
                                          const std::function<EpisodePlan(Rng&)>& plan_fn) {
   IterationStats st;
+  // The configured precision for this iteration's products (rollout inference and update), the
+  // process's own (fp32) again afterwards.
+  const nn::ScopedGemmPrecision precision(config_.matmul == "bf16" ? nn::GemmPrecision::kBf16
+                                                                   : nn::GemmPrecision::kFp32);
+  if (config_.matmul != "fp32") {
+    if (!precision.applied() && !warned_precision_) {
+      std::fprintf(stderr, "warning: matmul \"%s\" needs AVX512_BF16, which this CPU lacks: training in fp32\n",
+                   config_.matmul.c_str());
+      warned_precision_ = true;
+    }
+    st.extra["matmul"] = nn::GemmPrecisionName(nn::CurrentGemmPrecision());
+  }
   st.entropy_coef = config_.EntropyCoefAt(static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
   Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
   const auto t0 = Clock::now();

@@ -94,6 +94,7 @@ class MappoTrainer : public Trainer {
   RolloutResult last_;
   int64_t iteration_ = 0;
   int64_t env_steps_ = 0;
+  bool warned_precision_ = false;
 };
 
 // The actor checkpoint config a MAPPO trainer builds for a layout.

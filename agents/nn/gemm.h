@@ -16,4 +16,33 @@ const char* GemmKernel();
 bool GemmWith(const char* kernel, bool trans_a, bool trans_b, int m, int n, int k, const float* a,
               const float* b, float* c, bool accumulate);
 
+// Mixed precision (for training): with kBf16 the convolutions' thin products (the register-tiled
+// path) round both operands to bfloat16 and accumulate in fp32 with AVX512_BF16's VDPBF16PS
+// (twice the multiply-adds per instruction); every other product stays fp32. Process-wide; the
+// default is fp32, which the server's agents always use.
+enum class GemmPrecision { kFp32, kBf16 };
+bool Bf16Supported();
+// False (and fp32 stays) when kBf16 is asked for and the CPU lacks AVX512_BF16.
+bool SetGemmPrecision(GemmPrecision precision);
+GemmPrecision CurrentGemmPrecision();
+const char* GemmPrecisionName(GemmPrecision precision);
+// Sets a precision for a scope and restores the previous one after it.
+class ScopedGemmPrecision {
+ public:
+  explicit ScopedGemmPrecision(GemmPrecision precision)
+      : previous_(CurrentGemmPrecision()), applied_(SetGemmPrecision(precision)) {}
+  ~ScopedGemmPrecision() { SetGemmPrecision(previous_); }
+  ScopedGemmPrecision(const ScopedGemmPrecision&) = delete;
+  ScopedGemmPrecision& operator=(const ScopedGemmPrecision&) = delete;
+  bool applied() const { return applied_; }
+
+ private:
+  GemmPrecision previous_;
+  bool applied_;
+};
+// One bf16 product whatever the setting (no transposed B); false when the CPU lacks the
+// instructions (for tests).
+bool GemmBf16(bool trans_a, int m, int n, int k, const float* a, const float* b, float* c,
+              bool accumulate);
+
 }  // namespace goat::nn

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <functional>
 #include <string>
 #include <tuple>
@@ -390,6 +391,78 @@ void ExpectEveryKernelMatchesANaiveProduct(int m, int n, int k) {
             }
         }
   EXPECT_GE(ran, 8);  // at least the generic kernel
+}
+
+// x rounded to bfloat16, round to nearest even (what VDPBF16PS's operands hold).
+float Bf16(float x) {
+  uint32_t u;
+  std::memcpy(&u, &x, 4);
+  u = (u + 0x7FFFu + ((u >> 16) & 1u)) & 0xFFFF0000u;
+  float r;
+  std::memcpy(&r, &u, 4);
+  return r;
+}
+
+TEST(Gemm, Bf16MatchesTheProductOfRoundedOperands) {
+  // Against a double product of the bf16-rounded operands: what is left is fp32 accumulation, so
+  // a packing or masking mistake (a wrong pair, a stale tail column) shows far above the tolerance.
+  if (!Bf16Supported()) GTEST_SKIP() << "no AVX512_BF16 on this CPU";
+  Rng rng(5);
+  for (auto [m, n, k] : {std::tuple{37, 19, 53}, {600, 40, 144}, {64, 234, 700}, {5, 7, 0},
+                         {3, 1, 1}, {9, 17, 2}, {300, 64, 288}, {8, 33, 255}, {513, 31, 9},
+                         {100, 16, 30}, {45, 5, 31}}) {
+    SCOPED_TRACE(std::to_string(m) + "x" + std::to_string(n) + "x" + std::to_string(k));
+    std::vector<float> a(m * k), b(k * n), c0(m * n, 0.5f);
+    for (auto& x : a) x = StandardNormal(rng);
+    for (auto& x : b) x = StandardNormal(rng);
+    for (int ta = 0; ta < 2; ++ta)
+      for (int acc = 0; acc < 2; ++acc) {
+        std::vector<float> c = c0;
+        ASSERT_TRUE(GemmBf16(ta, m, n, k, a.data(), b.data(), c.data(), acc));
+        for (int i = 0; i < m; ++i)
+          for (int j = 0; j < n; ++j) {
+            double s = acc ? 0.5 : 0.0, mag = 1.0;
+            for (int p = 0; p < k; ++p) {
+              const double t = static_cast<double>(Bf16(ta ? a[p * m + i] : a[i * k + p])) * Bf16(b[p * n + j]);
+              s += t;
+              mag += std::fabs(t);
+            }
+            ASSERT_NEAR(c[i * n + j], s, 1e-6 * mag) << "ta " << ta << " acc " << acc << " at " << i << "," << j;
+          }
+      }
+  }
+}
+
+TEST(Gemm, Bf16PrecisionRoutesOnlyThinProductsAndIsOffByDefault) {
+  EXPECT_EQ(CurrentGemmPrecision(), GemmPrecision::kFp32);
+  if (!Bf16Supported()) {
+    EXPECT_FALSE(SetGemmPrecision(GemmPrecision::kBf16));
+    EXPECT_EQ(CurrentGemmPrecision(), GemmPrecision::kFp32);
+    GTEST_SKIP() << "no AVX512_BF16 on this CPU";
+  }
+  Rng rng(6);
+  const int m = 200, n = 32, k = 90;
+  std::vector<float> a(m * k), b(k * n), fp(m * n), bf(m * n), direct(m * n);
+  for (auto& x : a) x = StandardNormal(rng);
+  for (auto& x : b) x = StandardNormal(rng);
+  Gemm(false, false, m, n, k, a.data(), b.data(), fp.data(), false);
+  ASSERT_TRUE(SetGemmPrecision(GemmPrecision::kBf16));
+  Gemm(false, false, m, n, k, a.data(), b.data(), bf.data(), false);
+  // A transposed B is never routed to bf16.
+  std::vector<float> bt(n * k), t1(m * n), t2(m * n);
+  for (int p = 0; p < k; ++p)
+    for (int j = 0; j < n; ++j) bt[j * k + p] = b[p * n + j];
+  Gemm(false, true, m, n, k, a.data(), bt.data(), t1.data(), false);
+  SetGemmPrecision(GemmPrecision::kFp32);
+  Gemm(false, true, m, n, k, a.data(), bt.data(), t2.data(), false);
+  GemmBf16(false, m, n, k, a.data(), b.data(), direct.data(), false);
+  EXPECT_EQ(bf, direct);
+  EXPECT_NE(bf, fp);
+  EXPECT_EQ(t1, t2);
+  double worst = 0;
+  for (int i = 0; i < m * n; ++i) worst = std::max(worst, std::fabs(double{bf[i]} - fp[i]));
+  EXPECT_LT(worst, 0.3);  // sums of 90 unit-normal products rounded to 8-bit mantissas
+  EXPECT_EQ(CurrentGemmPrecision(), GemmPrecision::kFp32);
 }
 
 TEST(Optim, AdamFollowsPyTorch) {
