@@ -216,7 +216,10 @@ Runner RegisterTrain(CLI::App& app) {
       ->capture_default_str()->check(CLI::Range(0.01, 0.9));
   b->add_flag("--drop-idle", bc->options.drop_idle, "leave out steps where both players stay");
   b->add_option("--seed", bc->options.seed, "split, shuffle and initialisation seed")->capture_default_str();
-  return [args, bcrl_args, bc, b, rl] {
+  auto pop_runner = std::make_shared<Runner>();
+  RegisterTrainPop(*sub, *pop_runner);
+  return [args, bcrl_args, bc, b, rl, pop_runner] {
+    if (const int rc = (*pop_runner)(); rc >= 0) return rc;
     if (b->parsed()) return RunTrainBc(*bc);
     return RunTrainSp(rl->parsed() ? *bcrl_args : *args);
   };

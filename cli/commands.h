@@ -23,5 +23,6 @@ Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
+void RegisterTrainPop(CLI::App& train, std::function<int()>& runner);
 
 }  // namespace goat::cli

@@ -63,7 +63,7 @@ add_test(NAME cli_serve_contract
 set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
 
 goat_add_test(training_unit_tests
-  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc
+  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc training/population_test.cc
           support/data.cc
   DEPS goat_training nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
@@ -79,6 +79,9 @@ add_test(NAME cli_train_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_train_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
+add_test(NAME cli_pop_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pop_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_pop_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
 
 # Learning checks: hours on 2 cores, run only with GOAT_LONG_TESTS=1 (skipped otherwise).
 add_test(NAME long_learning_checks

@@ -11,6 +11,7 @@ goat_add_library(goat_training
     evaluation.cc
     run.cc
     self_play.cc
+    population.cc
     cmg.cc
     human_data.cc
     bc.cc

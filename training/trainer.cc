@@ -112,6 +112,7 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   env_steps_ += last_.env_steps;
   st.rollout_s = Since(t0);
   const auto t1 = Clock::now();
+  if (before_update_) before_update_(buffer_, st);
   Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
   mappo_->ComputeAdvantages(buffer_);
   const MappoStats ms = mappo_->Update({UpdateTerm{&buffer_, 0, 1.0}}, st.entropy_coef, update_rng);

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -75,6 +76,10 @@ class MappoTrainer : public Trainer {
   const RolloutResult& last_rollout() const { return last_; }
   void SaveState(const std::string& dir) override;
   void LoadState(const std::string& dir) override;
+  // Called after each rollout and before advantages, with the filled buffer (rewards may be
+  // changed, e.g. MEP's population-entropy bonus) and the iteration's stats (for extra figures).
+  using BufferHook = std::function<void(TrajectoryBuffer&, IterationStats&)>;
+  void set_before_update(BufferHook hook) { before_update_ = std::move(hook); }
 
  protected:
   // One iteration around a plan: rollout with the learner, advantages, update, counters.
@@ -95,6 +100,7 @@ class MappoTrainer : public Trainer {
   int64_t iteration_ = 0;
   int64_t env_steps_ = 0;
   bool warned_precision_ = false;
+  BufferHook before_update_;
 };
 
 // The actor checkpoint config a MAPPO trainer builds for a layout.

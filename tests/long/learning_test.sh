@@ -3,7 +3,8 @@
 # self-play with the fast_selfplay preset reaches the mean sparse return each layout asks for, evaluated
 # with the trained pair over 400-step episodes; BC on the bundled 2019 human games beats the
 # majority-action baseline on validation accuracy.
-# Usage: learning_test.sh GOAT [DATA_DIR]; GOAT_LONG_LAYOUTS="cramped_room:150 ..." to choose.
+# Usage: learning_test.sh GOAT [DATA_DIR]; GOAT_LONG_LAYOUTS="cramped_room:150 ..." to choose;
+# GOAT_LONG_MATMUL=fp32|bf16 trains with that precision instead of the preset's.
 set -uo pipefail
 if [[ "${GOAT_LONG_TESTS:-0}" != 1 ]]; then
   echo "skipped: set GOAT_LONG_TESTS=1 to run the learning checks (about 1.5 hours on 2 cores)"
@@ -14,6 +15,7 @@ data="${2:-$(dirname "$0")/../data}"
 work="${GOAT_LONG_WORK:-$(mktemp -d)}"
 mkdir -p "$work"
 fail() { echo "FAIL: $*" >&2; exit 1; }
+matmul=(); [[ -n "${GOAT_LONG_MATMUL:-}" ]] && matmul=(--matmul "$GOAT_LONG_MATMUL")
 layouts="${GOAT_LONG_LAYOUTS:-cramped_room:150 diverse_counter_circuit_6x5:100 counter_circuit_o_1order:80}"
 for spec in $layouts; do
   layout="${spec%%:*}"; want="${spec##*:}"
@@ -22,7 +24,7 @@ for spec in $layouts; do
   if [[ -f "$run/run.json" ]]; then
     "$goat" train sp --out "$run" --resume > "$run.out" 2> "$run.err" || fail "$layout: $(tail -3 "$run.err")"
   else
-    "$goat" train sp --layout "$layout" --preset fast_selfplay --seed 1 --out "$run" > "$run.out" 2> "$run.err" \
+    "$goat" train sp --layout "$layout" --preset fast_selfplay --seed 1 "${matmul[@]}" --out "$run" > "$run.out" 2> "$run.err" \
       || fail "$layout: $(tail -3 "$run.err")"
   fi
   secs=$(( $(date +%s) - start ))

@@ -1,0 +1,83 @@
+#!/usr/bin/env bash
+# goat train pop through the binary: a self-play population (two seeds, the last held out) and a
+# MEP population, each with init / mid / final members whose checkpoints play through goat eval;
+# a MEP run killed with SIGKILL and resumed ends with the same members as an uninterrupted one;
+# bad requests exit 2.
+# Usage: pop_cli_test.sh GOAT
+set -uo pipefail
+goat="$1"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+fail() { echo "FAIL: $*" >&2; exit 1; }
+
+cat > "$work/tiny.json" <<'JSON'
+{"envs": 2, "episode_length": 20, "chunk_length": 10, "ppo_epochs": 1, "conv_channels": [4, 8, 4],
+ "hidden": 16, "recurrent": false, "random_start": true, "placement_bonus": 5, "env_steps": 200,
+ "checkpoint_interval": 2, "eval_interval": 4, "eval_episodes": 2, "log_interval": 1,
+ "shaping_horizon": 100000, "threads": 1}
+JSON
+"$goat" train pop --method sp --members 2 --layout cramped_room --preset "$work/tiny.json" --seed 3 \
+  --out "$work/sp" > "$work/sp.out" 2> "$work/sp.err" || fail "sp population: $(tail -3 "$work/sp.err")"
+python3 - "$work/sp" "$work/sp.out" <<'PY' || fail "sp population files"
+import json, os, sys
+d = sys.argv[1]
+p = json.load(open(d + "/population.json"))
+assert p["method"] == "sp" and p["layout"] == "cramped_room", p
+names = [m["name"] for m in p["members"]]
+assert names == ["sp3_init", "sp3_mid", "sp3_final", "sp4_init", "sp4_mid", "sp4_final"], names
+assert [m["role"] for m in p["members"]] == ["pool"] * 3 + ["held_out"] * 3, p
+for m in p["members"]:
+    assert os.path.exists(os.path.join(d, m["agent"], "model.safetensors")), m
+    assert not os.path.exists(os.path.join(d, m["agent"], "trainer.safetensors")), m
+out = json.load(open(sys.argv[2]))
+assert out["pool"] == 3 and out["held_out"] == 3, out
+PY
+"$goat" eval --layout cramped_room --agents "$work/sp/members/sp3_final" "$work/sp/members/sp4_final" --episodes 2 \
+  --horizon 20 --json > "$work/eval.json" 2> "$work/eval.err" || fail "eval of members: $(cat "$work/eval.err")"
+# A finished population resumes to the same index.
+cp "$work/sp/population.json" "$work/sp_index.json"
+"$goat" train pop --out "$work/sp" --resume > /dev/null 2>&1 || fail "resume of a finished population"
+cmp -s "$work/sp/population.json" "$work/sp_index.json" || fail "a finished population changed on resume"
+
+# MEP: straight, and killed after its first checkpoint then resumed.
+sed 's/"env_steps": 200/"env_steps": 1200/' "$work/tiny.json" > "$work/tiny_mep.json"
+"$goat" train pop --method mep --members 2 --layout cramped_room --preset "$work/tiny_mep.json" --seed 5 \
+  --out "$work/mep" > /dev/null 2> "$work/mep.err" || fail "mep population: $(tail -3 "$work/mep.err")"
+"$goat" train pop --method mep --members 2 --layout cramped_room --preset "$work/tiny_mep.json" --seed 5 \
+  --out "$work/mep_killed" > /dev/null 2>&1 &
+pid=$!
+for _ in $(seq 1 600); do
+  [[ -f "$work/mep_killed/runs/mep/checkpoints/latest" ]] && break
+  sleep 0.05
+done
+kill -9 "$pid" 2> /dev/null
+wait "$pid" 2> /dev/null
+"$goat" train pop --out "$work/mep_killed" --resume > /dev/null 2> "$work/mep_resume.err" \
+  || fail "mep resume: $(tail -3 "$work/mep_resume.err")"
+grep -q "resuming" "$work/mep_resume.err" || fail "the MEP run was not interrupted (it finished before the kill)"
+for m in mep1_init mep1_mid mep1_final mep2_init mep2_mid mep2_final; do
+  cmp -s "$work/mep/members/$m/model.safetensors" "$work/mep_killed/members/$m/model.safetensors" \
+    || fail "killed and resumed MEP differs in $m"
+done
+grep -q '"mep_bonus"' "$work/mep/runs/mep/metrics.jsonl" || fail "no mep_bonus in the metrics"
+python3 - "$work/mep" <<'PY' || fail "mep population files"
+import json, sys
+d = sys.argv[1]
+p = json.load(open(d + "/population.json"))
+assert p["method"] == "mep" and len(p["members"]) == 6 and all(m["role"] == "pool" for m in p["members"]), p
+lines = [json.loads(l) for l in open(d + "/runs/mep/metrics.jsonl") if '"member"' in l]
+assert [l["member"] for l in lines[:4]] == [0, 1, 0, 1], lines[:4]
+assert all(l["mep_bonus"] > 0 for l in lines), lines
+PY
+
+# Bad requests.
+expect2() { "$@" > /dev/null 2> "$work/bad.err"; [[ $? == 2 ]] || fail "not refused: $*"; }
+expect2 "$goat" train pop --method sp --layout cramped_room --preset "$work/tiny.json" --out "$work/sp"
+expect2 "$goat" train pop --method mep --members 2 --held-out 1 --layout cramped_room --preset "$work/tiny.json" --out "$work/x1"
+expect2 "$goat" train pop --method mep --members 1 --layout cramped_room --preset "$work/tiny.json" --out "$work/x2"
+expect2 "$goat" train pop --method sp --layout cramped_room --preset smoke --out "$work/x3"
+expect2 "$goat" train pop --method sp --layout no_such_kitchen --preset "$work/tiny.json" --out "$work/x4"
+expect2 "$goat" train pop --out "$work/x5" --resume
+expect2 "$goat" train pop --method sp --members 2 --held-out 2 --layout cramped_room --preset "$work/tiny.json" --out "$work/x6"
+[[ ! -e "$work/x4/population_run.json" ]] || fail "a refused request left a population behind"
+echo "pop CLI: all checks passed"

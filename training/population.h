@@ -1,0 +1,150 @@
+// Partner populations (algorithms §2.2): self-play seeds and MEP members trained on the platform,
+// the init / mid / final checkpoint extraction of §2.2.1, and the population directory that the
+// cooperator trainers (§2.3), the VAE dataset (§2.4) and evaluation read.
+//
+// A population directory:
+//   population.json     {"method", "layout", "preset", "seed", "members": [{"name", "seed",
+//                        "stage" (init|mid|final), "role" (pool|held_out), "iteration",
+//                        "env_steps", "logged_return", "target", "agent" (folder, relative)}]}
+//   runs/<run>/         the run directories that trained the members (resumable)
+//   members/<name>/     each member's actor checkpoint (model.safetensors + config.json)
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "agents/checkpoint.h"
+#include "game/thread_pool.h"
+#include "training/self_play.h"
+#include "training/trainer.h"
+
+namespace goat::training {
+
+// ---- Checkpoint extraction (§2.2.1) ------------------------------------------------------------
+
+struct CurvePoint {
+  int64_t env_steps = 0;  // of the policy, after the logged iteration
+  double sparse_return = 0;
+};
+struct SavedCheckpoint {
+  int64_t env_steps = 0;  // of the policy, when saved
+  std::string dir;
+};
+struct Extracted {
+  std::string stage;        // init, mid, final
+  double target = 0;        // 0, r_max / 2, r_max
+  CurvePoint logged;        // the logged point closest to the target (earliest on ties)
+  SavedCheckpoint saved;    // the checkpoint closest in steps to that point (earliest on ties)
+};
+// From a run's logged self-play sparse returns: r_max = the largest; for the targets 0, r_max/2 and
+// r_max the closest logged point, then the saved checkpoint nearest it. InputError when either
+// list is empty.
+std::vector<Extracted> ExtractInitMidFinal(const std::vector<CurvePoint>& curve,
+                                           const std::vector<SavedCheckpoint>& saved);
+
+// ---- MEP (§2.2.2) ------------------------------------------------------------------------------
+
+// −log p̄(a_i | o_i) with p̄ = (1/N) Σ_k π_k(a_i | o_i) over the given feed-forward members, for
+// every row of obs ([R, W, H, 26]) and its action. Members are evaluated in blocks of rows, each
+// member on one thread at a time.
+std::vector<float> PopulationNegLogMeanProb(const std::vector<agents::RecurrentNet*>& members, const nn::Tensor& obs,
+                                            const std::vector<int>& actions, ThreadPool* pool);
+
+struct MepOptions {
+  int members = 8;      // N
+  double alpha = 0.01;  // population-entropy weight
+};
+
+// N feed-forward self-play members trained round robin: iteration k trains member k mod N on its
+// own self-play episodes, whose rewards get α·(−log p̄) with p̄ over all N members as they were
+// before the update. Logged returns are the game's (without the bonus); the bonus's mean per
+// sample is logged as "mep_bonus". The config's env_steps is per member.
+class MepTrainer : public Trainer {
+ public:
+  MepTrainer(const TrainConfig& member_config, const std::string& layout, uint64_t seed, const MepOptions& options);
+  IterationStats Iterate() override;
+  int64_t iteration() const override { return iteration_; }
+  int64_t env_steps() const override;
+  const TrainConfig& config() const override { return config_; }  // env_steps = N × per member
+  const overcooked::Layout& layout() const override { return members_[0]->layout(); }
+  uint64_t seed() const override { return seed_; }
+  // The member trained last (member 0 before the first iteration).
+  agents::ActorNetwork& policy() override { return members_[last_]->actor(); }
+  void SaveState(const std::string& dir) override;  // dir/trainer.json + dir/member_<k>/
+  void LoadState(const std::string& dir) override;
+
+  int members() const { return static_cast<int>(members_.size()); }
+  SelfPlayTrainer& member(int k) { return *members_[k]; }
+  static uint64_t MemberSeed(uint64_t seed, int k);
+
+ private:
+  TrainConfig config_;
+  uint64_t seed_;
+  MepOptions options_;
+  std::vector<std::unique_ptr<SelfPlayTrainer>> members_;
+  std::unique_ptr<ThreadPool> pool_;
+  int64_t iteration_ = 0;
+  int last_ = 0;
+};
+
+// ---- Population directories --------------------------------------------------------------------
+
+struct PopulationMember {
+  std::string name;   // e.g. sp3_mid, mep2_final
+  int64_t seed = 0;
+  std::string stage;  // init, mid, final
+  std::string role;   // pool, held_out
+  int64_t iteration = 0, env_steps = 0;
+  double logged_return = 0, target = 0;
+  std::string agent;  // folder relative to the population directory
+};
+
+struct Population {
+  std::filesystem::path dir;
+  std::string method, layout, preset;
+  int64_t seed = 0;
+  std::vector<PopulationMember> members;
+  // The members with this role, in index order.
+  std::vector<const PopulationMember*> WithRole(const std::string& role) const;
+  std::string AgentDir(const PopulationMember& m) const { return (dir / m.agent).string(); }
+};
+
+// Reads population.json strictly (InputError naming the file and key); every member's folder
+// must exist.
+Population LoadPopulation(const std::filesystem::path& dir);
+// Writes population.json atomically.
+void SavePopulation(const Population& p);
+
+// The checkpoints a run directory (or, for MEP, one member of it: member ≥ 0) saved, and its
+// logged self-play curve, in the policy's own env steps.
+std::vector<SavedCheckpoint> RunCheckpoints(const std::filesystem::path& run, int member = -1);
+std::vector<CurvePoint> RunCurve(const std::filesystem::path& run, int member = -1);
+
+// ---- Training a population ------------------------------------------------------------------------
+
+struct PopulationRequest {
+  std::string method = "sp";      // sp (independent self-play seeds; FCP's pool) or mep
+  std::string layout;
+  std::string preset = "fast_sp";  // preset name or JSON file (population presets: *_sp)
+  int members = 4;                 // sp: seeds seed .. seed+members-1; mep: N
+  int held_out = -1;               // sp: the last seeds, kept out of the pool for evaluation
+                                   // (−1: 1 for sp, 0 for mep)
+  double alpha = 0.01;             // mep
+  uint64_t seed = 1;
+  int threads = 0;                 // 0: the preset's
+  std::string matmul;              // empty: the preset's
+};
+
+// Trains (or, with resume, continues) every member's run under dir/runs/, then extracts init /
+// mid / final per member into dir/members/ and writes dir/population.json. The request is kept in
+// dir/population_run.json; a resumed call reads it from there (only threads may change). Runs
+// that are complete are not touched again, so a killed call loses at most one iteration per run.
+Population TrainPopulation(const std::filesystem::path& dir, const PopulationRequest& request, bool resume,
+                           const std::function<void(const std::string&)>& log, bool tty);
+
+}  // namespace goat::training
