@@ -218,8 +218,11 @@ Runner RegisterTrain(CLI::App& app) {
   b->add_option("--seed", bc->options.seed, "split, shuffle and initialisation seed")->capture_default_str();
   auto pop_runner = std::make_shared<Runner>();
   RegisterTrainPop(*sub, *pop_runner);
-  return [args, bcrl_args, bc, b, rl, pop_runner] {
+  auto coop_runner = std::make_shared<Runner>();
+  RegisterTrainCoop(*sub, *coop_runner);
+  return [args, bcrl_args, bc, b, rl, pop_runner, coop_runner] {
     if (const int rc = (*pop_runner)(); rc >= 0) return rc;
+    if (const int rc = (*coop_runner)(); rc >= 0) return rc;
     if (b->parsed()) return RunTrainBc(*bc);
     return RunTrainSp(rl->parsed() ? *bcrl_args : *args);
   };

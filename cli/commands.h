@@ -24,5 +24,6 @@ Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
 void RegisterTrainPop(CLI::App& train, std::function<int()>& runner);
+void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner);
 
 }  // namespace goat::cli

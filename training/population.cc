@@ -234,6 +234,17 @@ void SavePopulation(const Population& p) {
   WriteAtomic(p.dir / "population.json", j.dump(2) + "\n");
 }
 
+std::vector<std::shared_ptr<PartnerPolicy>> PopulationPartners(const Population& p, const std::string& role,
+                                                              const std::vector<std::string>& stages) {
+  std::vector<std::shared_ptr<PartnerPolicy>> out;
+  for (const PopulationMember* m : p.WithRole(role)) {
+    if (!stages.empty() && std::find(stages.begin(), stages.end(), m->stage) == stages.end()) continue;
+    std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(p.AgentDir(*m)));
+    out.push_back(std::make_shared<NetworkPartner>(std::move(actor), m->name));
+  }
+  return out;
+}
+
 std::vector<SavedCheckpoint> RunCheckpoints(const fs::path& run, int member) {
   std::vector<SavedCheckpoint> out;
   const fs::path dir = run / "checkpoints";

@@ -20,6 +20,7 @@
 
 #include "agents/checkpoint.h"
 #include "game/thread_pool.h"
+#include "training/partners.h"
 #include "training/self_play.h"
 #include "training/trainer.h"
 
@@ -119,6 +120,11 @@ struct Population {
 Population LoadPopulation(const std::filesystem::path& dir);
 // Writes population.json atomically.
 void SavePopulation(const Population& p);
+
+// The members of a population with a role (and, when stages is not empty, one of those stages) as
+// frozen partners in memory, named "<member>".
+std::vector<std::shared_ptr<PartnerPolicy>> PopulationPartners(const Population& p, const std::string& role,
+                                                              const std::vector<std::string>& stages = {});
 
 // The checkpoints a run directory (or, for MEP, one member of it: member ≥ 0) saved, and its
 // logged self-play curve, in the policy's own env steps.

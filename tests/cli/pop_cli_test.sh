@@ -39,6 +39,28 @@ cp "$work/sp/population.json" "$work/sp_index.json"
 "$goat" train pop --out "$work/sp" --resume > /dev/null 2>&1 || fail "resume of a finished population"
 cmp -s "$work/sp/population.json" "$work/sp_index.json" || fail "a finished population changed on resume"
 
+# A cooperator against the pool, evaluated against the held-out mid/final members and greedy.
+cat > "$work/coop.json" <<'JSON'
+{"envs": 2, "episode_length": 20, "chunk_length": 10, "ppo_epochs": 1, "conv_channels": [4, 8, 4],
+ "hidden": 16, "recurrent": true, "env_steps": 200, "checkpoint_interval": 2, "eval_interval": 2,
+ "eval_episodes": 2, "log_interval": 1, "shaping_horizon": 1000, "threads": 1}
+JSON
+"$goat" train coop --pool "$work/sp" --preset "$work/coop.json" --eval-agent greedy --iterations 2 \
+  --out "$work/fcp" > "$work/fcp.out" 2> "$work/fcp.err" || fail "coop: $(tail -3 "$work/fcp.err")"
+"$goat" train coop --out "$work/fcp" --resume --iterations 1 > /dev/null 2> "$work/fcp.err" \
+  || fail "coop resume: $(tail -3 "$work/fcp.err")"
+python3 - "$work/fcp" "$work/fcp.out" <<'PY' || fail "coop run files"
+import json, sys
+d = sys.argv[1]
+out = json.load(open(sys.argv[2]))
+assert out["method"] == "fcp" and out["pool"] == 3, out
+assert out["eval_partners"] == ["sp4_mid", "sp4_final", "greedy"], out
+ev = [json.loads(l) for l in open(d + "/metrics.jsonl") if '"eval"' in l]
+assert ev and set(ev[0]["eval"]) == {"sp4_mid", "sp4_final", "greedy"}, ev
+c = json.load(open(d + "/checkpoints/it_000003/config.json"))
+assert c["algorithm"] == "fcp" and c["architecture"]["type"] == "recurrent", c
+PY
+
 # MEP: straight, and killed after its first checkpoint then resumed.
 sed 's/"env_steps": 200/"env_steps": 1200/' "$work/tiny.json" > "$work/tiny_mep.json"
 "$goat" train pop --method mep --members 2 --layout cramped_room --preset "$work/tiny_mep.json" --seed 5 \
@@ -79,5 +101,10 @@ expect2 "$goat" train pop --method sp --layout cramped_room --preset smoke --out
 expect2 "$goat" train pop --method sp --layout no_such_kitchen --preset "$work/tiny.json" --out "$work/x4"
 expect2 "$goat" train pop --out "$work/x5" --resume
 expect2 "$goat" train pop --method sp --members 2 --held-out 2 --layout cramped_room --preset "$work/tiny.json" --out "$work/x6"
+expect2 "$goat" train coop --preset "$work/coop.json" --out "$work/x7"
+expect2 "$goat" train coop --pool "$work/mep" --preset "$work/coop.json" --out "$work/x8"
+expect2 "$goat" train coop --pool "$work/sp" --preset "$work/coop.json" --eval-agent no_such_agent --out "$work/x9"
+expect2 "$goat" train coop --pool "$work/nowhere" --preset "$work/coop.json" --out "$work/x10"
 [[ ! -e "$work/x4/population_run.json" ]] || fail "a refused request left a population behind"
+[[ ! -e "$work/x8/run.json" ]] || fail "a refused cooperator left a run behind"
 echo "pop CLI: all checks passed"
