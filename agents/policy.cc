@@ -227,9 +227,9 @@ int64_t ForwardMacs(const NetConfig& c) {
 }
 
 LatentRecurrentActor::LatentRecurrentActor(int channels, int width, int height, int side_dim,
-                                           int outputs, int hidden)
+                                           int outputs, int hidden, std::array<int, 3> conv)
     : hidden_(hidden),
-      trunk_(channels, width, height, hidden),
+      trunk_(channels, width, height, hidden, conv),
       side1_(side_dim, hidden),
       side2_(hidden, hidden),
       fuse_(2 * hidden, hidden),
@@ -312,7 +312,7 @@ void LatentRecurrentActor::Step(const Tensor& obs, const Tensor& side, Tensor& h
   head_.Forward(t_[12], out);
 }
 
-void LatentRecurrentActor::BackwardSequence(const Tensor& d_out) {
+void LatentRecurrentActor::BackwardSequence(const Tensor& d_out, Tensor* d_side) {
   const int H = hidden_, N = d_out.dim(0), B = N / T_;
   head_.Backward(d_out, &d_[12]);
   gru_ln_.Backward(d_[12], d_[11]);
@@ -334,7 +334,7 @@ void LatentRecurrentActor::BackwardSequence(const Tensor& d_out) {
   sr2_.Backward(d_[3], d_[2]);
   side2_.Backward(d_[2], &d_[1]);
   sr1_.Backward(d_[1], d_[0]);
-  side1_.Backward(d_[0], nullptr);
+  side1_.Backward(d_[0], d_side);
   trunk_.Backward(d_[13]);
 }
 

@@ -94,12 +94,14 @@ class MlpPolicy : public nn::Module {
 class LatentRecurrentActor : public nn::Module {
  public:
   LatentRecurrentActor(int channels, int width, int height, int side_dim, int outputs,
-                       int hidden = 256);
+                       int hidden = 256, std::array<int, 3> conv = {32, 64, 32});
   void Init(Rng& rng);
   // obs [T·B, X, Y, C], side [T·B, side_dim] → out [T·B, outputs] from h0 = 0 (masks may be null).
   const nn::Tensor& ForwardSequence(const nn::Tensor& obs, const nn::Tensor& side, int T,
                                     const float* masks);
-  void BackwardSequence(const nn::Tensor& d_out);
+  // Accumulates every parameter's gradient; with d_side, also the side input's [T·B, side_dim]
+  // (the VAE's path from the decoder back to the latent).
+  void BackwardSequence(const nn::Tensor& d_out, nn::Tensor* d_side = nullptr);
   // One inference step with explicit recurrent state: obs [B, X, Y, C], side [B, side_dim], h
   // [B, hidden] (zeroed first where masks[b] == 0, then advanced) → out [B, outputs]. Reuses the
   // forward caches, so it must not fall between ForwardSequence and BackwardSequence.

@@ -31,7 +31,9 @@ std::vector<std::string> PresetNames() {
   std::vector<std::string> out;
   std::error_code ec;
   for (const auto& e : std::filesystem::directory_iterator(PresetDir(), ec))
-    if (e.path().extension() == ".json") out.push_back(e.path().stem().string());
+    // vae_*.json are the VAE's presets (training/vae.h), not MAPPO ones.
+    if (e.path().extension() == ".json" && e.path().stem().string().rfind("vae_", 0) != 0)
+      out.push_back(e.path().stem().string());
   std::sort(out.begin(), out.end());
   return out;
 }
