@@ -23,6 +23,7 @@ Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
+Runner RegisterVae(CLI::App& app);
 void RegisterTrainPop(CLI::App& train, std::function<int()>& runner);
 void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner);
 

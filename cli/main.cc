@@ -35,6 +35,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterServe);
   add(goat::cli::RegisterRender);
   add(goat::cli::RegisterTrain);
+  add(goat::cli::RegisterVae);
   add(goat::cli::RegisterImportHumanData);
   add(goat::cli::RegisterPlot);
   try {

@@ -97,6 +97,18 @@ void LatentPartner::Act(const PartnerStep& step, PartnerGroup& group, Rng& rng, 
   Sample(logits_, logp_, step.rows, rng, actions);
 }
 
+FixedLatentPartner::FixedLatentPartner(std::shared_ptr<LatentDecoder> decoder, std::vector<float> z, std::string name)
+    : inner_(decoder, std::move(name)), z_(std::move(z)) {
+  if (static_cast<int>(z_.size()) != decoder->z_dim())
+    throw InputError("decoded partner " + inner_.name() + ": z has " + std::to_string(z_.size()) +
+                     " values, the decoder takes " + std::to_string(decoder->z_dim()));
+}
+
+std::unique_ptr<PartnerGroup> FixedLatentPartner::Begin(const overcooked::Layout& layout, const std::vector<int>& seats,
+                                                        const std::vector<std::vector<float>>&) const {
+  return inner_.Begin(layout, seats, std::vector<std::vector<float>>(seats.size(), z_));
+}
+
 std::shared_ptr<agents::ActorNetwork> CopyActor(agents::ActorNetwork& actor) {
   auto copy = std::make_shared<agents::ActorNetwork>(actor.config());
   copy->module().LoadState(actor.module().State());

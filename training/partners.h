@@ -6,9 +6,11 @@
 //   NetworkPartner   a frozen actor held in memory (population member, BC policy, a snapshot)
 //   ScriptedPartner  agents::MakeAgent specs ("greedy", "random", "stay", …)
 //   LatentPartner    a latent-conditioned decoder with one z per seat (the VAE decoder)
+//   FixedLatentPartner  the decoder with one z for every seat (a decoded partner)
 #pragma once
 
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -104,14 +106,18 @@ class LatentActorDecoder : public LatentDecoder {
       : net_(std::move(net)), z_dim_(z_dim) {}
   int z_dim() const override { return z_dim_; }
   int hidden() const override { return net_->hidden(); }
+  // Serialised: the network keeps per-call caches, and several partners (e.g. decoded partners with
+  // different z) may share one decoder within a rollout.
   void Step(const nn::Tensor& obs, const nn::Tensor& z, nn::Tensor& h, const float* masks,
             nn::Tensor& logits) override {
+    std::lock_guard<std::mutex> lock(*mu_);
     net_->Step(obs, z, h, masks, logits);
   }
 
  private:
   std::shared_ptr<agents::LatentRecurrentActor> net_;
   int z_dim_;
+  std::shared_ptr<std::mutex> mu_ = std::make_shared<std::mutex>();
 };
 
 class LatentPartner : public PartnerPolicy {
@@ -128,6 +134,25 @@ class LatentPartner : public PartnerPolicy {
   std::shared_ptr<LatentDecoder> decoder_;
   std::string name_;
   nn::Tensor logits_, logp_;
+};
+
+// A decoded partner with one fixed z: an ordinary (latent-free) policy, so it can be a pool
+// member, an evaluation partner or a GOAT partner's self-play copy.
+class FixedLatentPartner : public PartnerPolicy {
+ public:
+  FixedLatentPartner(std::shared_ptr<LatentDecoder> decoder, std::vector<float> z, std::string name);
+  std::string name() const override { return inner_.name(); }
+  Observation observation() const override { return Observation::kLossless; }
+  std::unique_ptr<PartnerGroup> Begin(const overcooked::Layout& layout, const std::vector<int>& seats,
+                                      const std::vector<std::vector<float>>& z) const override;
+  void Act(const PartnerStep& step, PartnerGroup& group, Rng& rng, int* actions) override {
+    inner_.Act(step, group, rng, actions);
+  }
+  const std::vector<float>& z() const { return z_; }
+
+ private:
+  LatentPartner inner_;
+  std::vector<float> z_;
 };
 
 // A deep copy of an actor (weights and config): a frozen snapshot of a learner.

@@ -528,11 +528,19 @@ void SaveModelFiles(const std::string& dir, VaeModel& m, const VaeInfo& info, in
 
 }  // namespace
 
-void CreateVae(const fs::path& dir, const Population& population, const VaeConfig& c, uint64_t seed,
-               const std::function<void(const std::string&)>& log) {
+void CreateVae(const fs::path& dir, const Population& population, const Population* test_population,
+               const VaeConfig& c, uint64_t seed, const std::function<void(const std::string&)>& log) {
   if (fs::exists(dir / "vae.json")) throw InputError(dir.string() + " already holds a VAE; use another --out");
   const auto training = PopulationPartners(population, "pool");
-  const auto held_out = PopulationPartners(population, "held_out");
+  auto held_out = PopulationPartners(population, "held_out");
+  std::vector<const PopulationMember*> held_members = population.WithRole("held_out");
+  if (test_population) {
+    if (test_population->layout != population.layout)
+      throw InputError(test_population->dir.string() + ": layout " + test_population->layout + ", the population's is " +
+                       population.layout);
+    for (auto& p : PopulationPartners(*test_population, "held_out")) held_out.push_back(p);
+    for (const auto* m : test_population->WithRole("held_out")) held_members.push_back(m);
+  }
   if (training.empty()) throw InputError(population.dir.string() + ": no pool members to learn from");
   // The members' checkpoints say which dynamics they were trained with.
   const auto first = agents::LoadCheckpoint(population.AgentDir(*population.WithRole("pool")[0]));
@@ -548,7 +556,7 @@ void CreateVae(const fs::path& dir, const Population& population, const VaeConfi
   json members = json::array();
   for (const auto* m : population.WithRole("pool")) members.push_back(m->name);
   json test_members = json::array();
-  for (const auto* m : population.WithRole("held_out")) test_members.push_back(m->name);
+  for (const auto* m : held_members) test_members.push_back(m->name);
   const json j = {{"preset", c.name},
                   {"seed", seed},
                   {"layout", population.layout},
@@ -736,12 +744,50 @@ LoadedVae LoadVae(const fs::path& dir, double kappa) {
   const ov::Layout layout = ov::Layout::Load(info.layout, ov::LayoutOptions{info.old_dynamics});
   v.model = std::make_shared<VaeModel>(info.config, layout.width(), layout.height());
   v.model->LoadState(nn::ReadSafetensors((dir / "models" / EpochName(v.epoch) / "vae.safetensors").string()).tensors);
+  std::shared_ptr<agents::LatentRecurrentActor> dec(v.model, &v.model->decoder());
+  v.decoder = std::make_shared<LatentActorDecoder>(dec, v.model->z_dim());
   return v;
 }
 
-std::shared_ptr<LatentDecoder> VaeDecoder(const LoadedVae& vae) {
-  std::shared_ptr<agents::LatentRecurrentActor> dec(vae.model, &vae.model->decoder());
-  return std::make_shared<LatentActorDecoder>(dec, vae.model->z_dim());
+std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<PartnerPolicy>& policy, int episodes,
+                                uint64_t seed, ThreadPool* pool) {
+  if (episodes < 1) throw InputError("encode: at least one episode");
+  const ov::Layout layout = ov::Layout::Load(vae.layout, ov::LayoutOptions{vae.old_dynamics});
+  VaeConfig c = vae.config;
+  c.episodes_per_pair = episodes;
+  c.envs = std::min(episodes, 64);
+  const VaeDataset d = CollectVaeDataset(layout, vae.horizon, {policy}, {}, c, seed, pool);
+  std::vector<const VaeEpisode*> eps;
+  std::vector<int> offsets;
+  for (const VaeEpisode& e : d.train)
+    for (int off = 0; off + c.chunk <= vae.horizon; off += c.chunk) {
+      eps.push_back(&e);
+      offsets.push_back(off);
+    }
+  std::vector<double> sum(vae.model->z_dim(), 0.0);
+  double n = 0;
+  nn::Tensor obs;
+  std::vector<int> actions;
+  for (size_t i = 0; i < eps.size(); i += c.batch) {
+    const size_t k = std::min<size_t>(c.batch, eps.size() - i);
+    std::vector<const VaeEpisode*> part(eps.begin() + i, eps.begin() + i + k);
+    std::vector<int> off(offsets.begin() + i, offsets.begin() + i + k);
+    Assemble(layout, vae.horizon, part, off, c.chunk, pool, obs, actions);
+    for (const auto& mu : VaeEncode(*vae.model, obs, actions, c.chunk)) {
+      for (size_t d2 = 0; d2 < mu.size(); ++d2) sum[d2] += mu[d2];
+      n += 1;
+    }
+  }
+  std::vector<float> z(sum.size());
+  for (size_t d2 = 0; d2 < z.size(); ++d2) z[d2] = static_cast<float>(sum[d2] / n);
+  return z;
+}
+
+std::vector<std::vector<float>> SamplePrior(int n, int z_dim, Rng& rng) {
+  std::vector<std::vector<float>> out(n, std::vector<float>(z_dim));
+  for (auto& z : out)
+    for (float& x : z) x = nn::StandardNormal(rng);
+  return out;
 }
 
 }  // namespace goat::training

@@ -138,8 +138,10 @@ struct VaeTrainOptions {
 
 // A new VAE directory: collects the dataset from the population (pool members train, held-out
 // members test), writes vae.json and dataset.bin. InputError when dir already holds one.
-void CreateVae(const std::filesystem::path& dir, const Population& population, const VaeConfig& c, uint64_t seed,
-               const std::function<void(const std::string&)>& log);
+// test_population (may be null): more held-out members for the test set (e.g. the SP population's
+// when the VAE learns from MEP).
+void CreateVae(const std::filesystem::path& dir, const Population& population, const Population* test_population,
+               const VaeConfig& c, uint64_t seed, const std::function<void(const std::string&)>& log);
 // Trains the VAE in dir to its epoch budget, resuming from the latest checkpoint; writes the
 // selected models and selection.json. Returns selection.json's content.
 nlohmann::json TrainVae(const std::filesystem::path& dir, const VaeTrainOptions& o);
@@ -152,12 +154,17 @@ struct LoadedVae {
   int epoch = 0;        // the selected epoch
   double kappa = 0;     // the threshold it was selected under
   std::shared_ptr<VaeModel> model;
+  std::shared_ptr<LatentDecoder> decoder;  // the model's decoder (one per loaded VAE: it serialises its calls)
 };
 // The model selected under threshold κ (the largest listed κ ≤ the one asked for; InputError when
 // no epoch qualifies).
 LoadedVae LoadVae(const std::filesystem::path& dir, double kappa);
 
-// The VAE's decoder as a LatentDecoder (for LatentPartner).
-std::shared_ptr<LatentDecoder> VaeDecoder(const LoadedVae& vae);
+// The mean posterior μ of a policy: its self-play episodes cut into the VAE's chunks (both
+// seats), encoded, averaged.
+std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<PartnerPolicy>& policy, int episodes,
+                                uint64_t seed, ThreadPool* pool);
+// Draws from the prior N(0, I).
+std::vector<std::vector<float>> SamplePrior(int n, int z_dim, Rng& rng);
 
 }  // namespace goat::training

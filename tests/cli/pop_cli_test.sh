@@ -92,6 +92,38 @@ assert [l["member"] for l in lines[:4]] == [0, 1, 0, 1], lines[:4]
 assert all(l["mep_bonus"] > 0 for l in lines), lines
 PY
 
+# The VAE on the MEP pool, the SP population's held-out members as its test set; stopped after one
+# epoch and resumed; then prior samples and a member's encoding, each played as a decoded partner.
+"$goat" vae train --population "$work/mep" --test-population "$work/sp" --preset vae_smoke --epochs 1 \
+  --out "$work/vae" > /dev/null 2> "$work/vae.err" || fail "vae train: $(tail -3 "$work/vae.err")"
+"$goat" vae train --out "$work/vae" --resume > "$work/vae.out" 2> "$work/vae.err" || fail "vae resume: $(tail -3 "$work/vae.err")"
+grep -q "resuming the VAE at epoch 1" "$work/vae.err" || fail "vae resume message: $(cat "$work/vae.err")"
+python3 - "$work/vae" <<'PY' || fail "vae files"
+import json, os, sys
+d = sys.argv[1]
+v = json.load(open(d + "/vae.json"))
+assert v["train_episodes"] == 36 and v["test_episodes"] == 9, v  # 6 x 6 pairs x 1; 3 x 3 held-out pairs x 1
+assert v["held_out_members"] == ["sp4_init", "sp4_mid", "sp4_final"], v
+lines = [json.loads(l) for l in open(d + "/metrics.jsonl")]
+assert [l["epoch"] for l in lines] == [0, 1], lines
+assert all("test" in l for l in lines) and all(l["val"]["ll"] < 0 for l in lines), lines
+assert abs(lines[1]["beta"] - 0.505) < 1e-9, lines[1]
+sel = json.load(open(d + "/selection.json"))
+for k, e in sel["kappa"].items():
+    assert e["val_kl"] < float(k), (k, e)
+    assert os.path.exists(os.path.join(d, "models", "ep_%04d" % e["epoch"], "vae.safetensors")), e
+PY
+"$goat" vae sample --vae "$work/vae" --kappa 100 --n 3 --eval-episodes 1 > "$work/sample.json" 2> "$work/vae.err" \
+  || fail "vae sample: $(cat "$work/vae.err")"
+"$goat" vae encode --vae "$work/vae" --kappa 100 --agent "$work/mep/members/mep1_final" --episodes 2 \
+  --eval-episodes 1 > "$work/encode.json" 2> "$work/vae.err" || fail "vae encode: $(cat "$work/vae.err")"
+python3 - "$work/sample.json" "$work/encode.json" <<'PY' || fail "vae sample/encode output"
+import json, sys
+s = json.load(open(sys.argv[1])); e = json.load(open(sys.argv[2]))
+assert len(s["z"]) == 3 and all(len(z) == 4 for z in s["z"]) and len(s["self_play_return"]) == 3, s
+assert len(e["z"]) == 4 and "decoded_self_play_return" in e and "agent_self_play_return" in e, e
+PY
+
 # Bad requests.
 expect2() { "$@" > /dev/null 2> "$work/bad.err"; [[ $? == 2 ]] || fail "not refused: $*"; }
 expect2 "$goat" train pop --method sp --layout cramped_room --preset "$work/tiny.json" --out "$work/sp"
@@ -105,6 +137,13 @@ expect2 "$goat" train coop --preset "$work/coop.json" --out "$work/x7"
 expect2 "$goat" train coop --pool "$work/mep" --preset "$work/coop.json" --out "$work/x8"
 expect2 "$goat" train coop --pool "$work/sp" --preset "$work/coop.json" --eval-agent no_such_agent --out "$work/x9"
 expect2 "$goat" train coop --pool "$work/nowhere" --preset "$work/coop.json" --out "$work/x10"
+expect2 "$goat" vae train --population "$work/mep" --preset vae_smoke --out "$work/vae"
+expect2 "$goat" vae train --population "$work/nowhere" --preset vae_smoke --out "$work/x11"
+expect2 "$goat" vae train --population "$work/mep" --preset vae_nosuch --out "$work/x12"
+expect2 "$goat" vae train --out "$work/x13" --resume
+expect2 "$goat" vae sample --vae "$work/sp"
+expect2 "$goat" vae sample --vae "$work/vae" --kappa 0.01
+expect2 "$goat" vae encode --vae "$work/vae" --kappa 100 --agent "$work/nowhere"
 [[ ! -e "$work/x4/population_run.json" ]] || fail "a refused request left a population behind"
 [[ ! -e "$work/x8/run.json" ]] || fail "a refused cooperator left a run behind"
 echo "pop CLI: all checks passed"
