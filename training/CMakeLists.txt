@@ -13,6 +13,7 @@ goat_add_library(goat_training
     self_play.cc
     population.cc
     vae.cc
+    latent.cc
     cmg.cc
     human_data.cc
     bc.cc
