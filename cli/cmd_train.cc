@@ -220,9 +220,12 @@ Runner RegisterTrain(CLI::App& app) {
   RegisterTrainPop(*sub, *pop_runner);
   auto coop_runner = std::make_shared<Runner>();
   RegisterTrainCoop(*sub, *coop_runner);
-  return [args, bcrl_args, bc, b, rl, pop_runner, coop_runner] {
+  auto latent_runner = std::make_shared<Runner>();
+  RegisterTrainLatent(*sub, *latent_runner);
+  return [args, bcrl_args, bc, b, rl, pop_runner, coop_runner, latent_runner] {
     if (const int rc = (*pop_runner)(); rc >= 0) return rc;
     if (const int rc = (*coop_runner)(); rc >= 0) return rc;
+    if (const int rc = (*latent_runner)(); rc >= 0) return rc;
     if (b->parsed()) return RunTrainBc(*bc);
     return RunTrainSp(rl->parsed() ? *bcrl_args : *args);
   };

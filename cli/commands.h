@@ -26,5 +26,6 @@ Runner RegisterTrain(CLI::App& app);
 Runner RegisterVae(CLI::App& app);
 void RegisterTrainPop(CLI::App& train, std::function<int()>& runner);
 void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner);
+void RegisterTrainLatent(CLI::App& train, std::function<int()>& runner);
 
 }  // namespace goat::cli

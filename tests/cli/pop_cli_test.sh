@@ -124,6 +124,33 @@ assert len(s["z"]) == 3 and all(len(z) == 4 for z in s["z"]) and len(s["self_pla
 assert len(e["z"]) == 4 and "decoded_self_play_return" in e and "agent_self_play_return" in e, e
 PY
 
+# Cooperators against decoded partners: GAMMA, GOAT (stopped and resumed) and MiniMax.
+for m in gamma goat minimax; do
+  "$goat" train $m --vae "$work/vae" --kappa 100 --preset "$work/coop.json" --eval-pool "$work/sp" --iterations 2 \
+    --out "$work/$m" > /dev/null 2> "$work/$m.err" || fail "$m: $(tail -3 "$work/$m.err")"
+  "$goat" train $m --out "$work/$m" --resume --iterations 1 > "$work/$m.out" 2> "$work/$m.err" \
+    || fail "$m resume: $(tail -3 "$work/$m.err")"
+done
+python3 - "$work" <<'PY' || fail "gamma/goat/minimax run files"
+import json, sys
+w = sys.argv[1]
+for m in ["gamma", "goat", "minimax"]:
+    out = json.load(open(f"{w}/{m}.out"))
+    assert out["method"] == m and out["iterations"] == 3 and out["eval_partners"] == ["sp4_mid", "sp4_final"], out
+    lines = [json.loads(l) for l in open(f"{w}/{m}/metrics.jsonl") if '"eval"' not in l]
+    assert [l["iteration"] for l in lines] == [1, 2, 3], lines
+    c = json.load(open(f"{w}/{m}/checkpoints/it_000003/config.json"))
+    assert c["algorithm"] == m, c
+    if m == "gamma":
+        assert "adversary" not in lines[0]
+    else:
+        a = lines[-1]["adversary"]
+        assert len(lines[-1]["latents"]["z"]) == 2 and len(lines[-1]["latents"]["z"][0]) == 4, lines[-1]["latents"]
+        assert (a["raw_regret"] is None) == (m == "minimax"), a
+        sp = lines[-1]["partner_self_play_steps"]
+        assert sp == (3 * 2 * 20 if m == "goat" else 0), sp
+PY
+
 # Bad requests.
 expect2() { "$@" > /dev/null 2> "$work/bad.err"; [[ $? == 2 ]] || fail "not refused: $*"; }
 expect2 "$goat" train pop --method sp --layout cramped_room --preset "$work/tiny.json" --out "$work/sp"
@@ -144,6 +171,11 @@ expect2 "$goat" vae train --out "$work/x13" --resume
 expect2 "$goat" vae sample --vae "$work/sp"
 expect2 "$goat" vae sample --vae "$work/vae" --kappa 0.01
 expect2 "$goat" vae encode --vae "$work/vae" --kappa 100 --agent "$work/nowhere"
+expect2 "$goat" train goat --vae "$work/vae" --kappa 100 --preset "$work/coop.json" --out "$work/x14"
+expect2 "$goat" train goat --vae "$work/nowhere" --preset "$work/coop.json" --eval-agent greedy --out "$work/x15"
+expect2 "$goat" train gamma --vae "$work/vae" --kappa 0.01 --preset "$work/coop.json" --eval-agent greedy --out "$work/x16"
+expect2 "$goat" train goat --vae "$work/vae" --kappa 100 --adversary nonsense --preset "$work/coop.json" --eval-agent greedy --out "$work/x17"
+[[ ! -e "$work/x14/run.json" ]] || fail "a refused GOAT run left a run behind"
 [[ ! -e "$work/x4/population_run.json" ]] || fail "a refused request left a population behind"
 [[ ! -e "$work/x8/run.json" ]] || fail "a refused cooperator left a run behind"
 echo "pop CLI: all checks passed"
