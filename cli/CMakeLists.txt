@@ -15,6 +15,7 @@ goat_add_executable(goat_cli
     cmd_train_pop.cc
     cmd_train_latent.cc
     cmd_vae.cc
+    cmd_reproduce.cc
     cmd_human.cc
     cmd_plot.cc
     cmd_bench_train.cc

@@ -10,9 +10,8 @@
 
 #include "cli/commands.h"
 #include "game/check.h"
+#include "training/pipeline.h"
 #include "training/population.h"
-#include "training/run.h"
-#include "training/self_play.h"
 
 namespace goat::cli {
 
@@ -40,92 +39,28 @@ int RunTrainPop(const PopArgs& a) {
 }
 
 struct CoopArgs {
-  std::string pool;                     // population directory
-  std::string method;                   // default: fcp for an sp population, else its method
-  std::string preset = "fast";
-  uint64_t seed = 1;
+  training::CooperatorSpec spec;
   std::string out;
   bool resume = false;
   int64_t iterations = 0;
   int threads = 0;
-  std::string matmul;
-  std::vector<std::string> eval_pools;   // populations whose held-out mid/final members evaluate
-  std::vector<std::string> eval_agents;  // scripted specs, e.g. greedy
 };
 
-std::string DefaultMethod(const std::string& population_method) {
-  return population_method == "sp" ? "fcp" : population_method;
-}
-
 int RunTrainCoop(const CoopArgs& a) {
-  namespace fs = std::filesystem;
-  const fs::path dir = a.out;
-  training::RunDirectory run = [&] {
-    if (a.resume) return training::RunDirectory::Open(dir);
-    if (a.pool.empty()) throw InputError("--pool: a population directory is required");
-    const training::Population pool = training::LoadPopulation(a.pool);
-    training::TrainConfig cfg = training::LoadTrainConfig(a.preset);
-    if (!a.matmul.empty()) cfg.matmul = a.matmul;
-    nlohmann::json eval_pools = nlohmann::json::array();
-    for (const std::string& e : a.eval_pools) {
-      const training::Population ep = training::LoadPopulation(e);
-      if (ep.layout != pool.layout)
-        throw InputError("--eval-pool " + e + ": layout " + ep.layout + ", the pool's is " + pool.layout);
-      eval_pools.push_back(fs::absolute(e).string());
-    }
-    for (const std::string& spec : a.eval_agents) training::ScriptedPartner check(spec);
-    size_t held_out = pool.WithRole("held_out").size();
-    for (const std::string& e : a.eval_pools) held_out += training::LoadPopulation(e).WithRole("held_out").size();
-    if (held_out == 0 && a.eval_agents.empty())
-      throw InputError("no evaluation partners: give --eval-pool (a population with held-out members) or --eval-agent");
-    const std::string method = a.method.empty() ? DefaultMethod(pool.method) : a.method;
-    nlohmann::json r = {{"command", "train coop"}, {"method", method},
-                        {"layout", pool.layout},   {"seed", a.seed},
-                        {"preset", a.preset},      {"pool", fs::absolute(a.pool).string()},
-                        {"eval_pools", eval_pools}, {"eval_agents", a.eval_agents},
-                        {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
-    return training::RunDirectory::Create(dir, r);
-  }();
-  const nlohmann::json& info = run.info();
-  if (info.value("command", "") != "train coop") throw InputError(dir.string() + ": not a cooperator run");
-  training::TrainConfig cfg = run.config();
-  if (a.threads > 0) cfg.threads = a.threads;
-  if (!a.matmul.empty() && a.matmul != cfg.matmul)
-    throw InputError("--matmul " + a.matmul + ": the run trains with \"" + cfg.matmul + "\"");
-  const training::Population pool = training::LoadPopulation(info["pool"].get<std::string>());
-  auto partners = training::PopulationPartners(pool, "pool");
-  if (partners.empty()) throw InputError(pool.dir.string() + ": the population has no pool members");
-  std::vector<training::EvalPartner> eval;
-  auto add_held_out = [&](const training::Population& p) {
-    for (auto& m : training::PopulationPartners(p, "held_out", {"mid", "final"})) eval.push_back({m->name(), m});
-  };
-  add_held_out(pool);
-  for (const auto& e : info["eval_pools"]) {
-    const training::Population ep = training::LoadPopulation(e.get<std::string>());
-    if (ep.dir != pool.dir) add_held_out(ep);
+  if (a.resume && !a.spec.matmul.empty())
+    throw InputError("--matmul: part of the run's config; start a new run to change it");
+  training::CooperatorSpec spec = a.spec;
+  if (!a.resume && spec.method.empty() && !spec.pool.empty()) {
+    // fcp for a self-play population, else the population's own method.
+    const std::string m = training::LoadPopulation(spec.pool).method;
+    spec.method = m == "sp" ? "fcp" : m;
   }
-  for (const auto& spec : info["eval_agents"]) {
-    const std::string s = spec.get<std::string>();
-    eval.push_back({s, std::make_shared<training::ScriptedPartner>(s)});
-  }
-  if (eval.empty())
-    throw InputError("no evaluation partners: give --eval-pool (a population with held-out members) or --eval-agent");
-  training::PoolOptions po;
-  po.algorithm = info["method"].get<std::string>();
-  po.id_planes = cfg.policy_id_planes;
-  training::PoolTrainer trainer(cfg, info["layout"].get<std::string>(), info["seed"].get<uint64_t>(), partners, po);
-  training::DriveOptions o;
-  o.iterations = a.iterations;
-  o.resume = a.resume;
-  o.tty = isatty(STDERR_FILENO);
-  o.log = [](const std::string& line) { std::fputs(line.c_str(), stderr); };
-  o.eval_partners = eval;
-  const training::DriveResult res = training::Drive(run, trainer, o);
-  nlohmann::json names = nlohmann::json::array();
-  for (const auto& e : eval) names.push_back(e.name);
-  std::printf("%s\n", nlohmann::json{{"run", dir.string()}, {"method", po.algorithm}, {"pool", partners.size()},
-                                     {"eval_partners", names}, {"iterations", res.iteration},
-                                     {"env_steps", res.env_steps}, {"checkpoint", res.checkpoint}}
+  const training::CooperatorResult r = training::TrainCooperator(
+      a.out, a.resume ? nullptr : &spec, a.threads, a.iterations,
+      [](const std::string& line) { std::fputs(line.c_str(), stderr); }, isatty(STDERR_FILENO));
+  std::printf("%s\n", nlohmann::json{{"run", a.out}, {"method", r.method}, {"pool", r.pool},
+                                     {"eval_partners", r.eval_partners}, {"iterations", r.iterations}, {"env_steps", r.env_steps},
+                                     {"checkpoint", r.checkpoint}}
                           .dump()
                           .c_str());
   return 0;
@@ -138,21 +73,22 @@ void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner) {
   CLI::App* c = train.add_subcommand(
       "coop", "A cooperator against a population's pool (FCP, MEP, CoMeDi baselines; algorithms 2.3): partner and seat "
               "drawn per environment and episode, critic with policy-id planes; evaluated against held-out members");
-  c->add_option("--pool", a->pool, "population directory (goat train pop) whose pool members are the partners");
-  c->add_option("--method", a->method, "name recorded in the checkpoints (default: fcp for an sp population, else its method)");
-  c->add_option("--preset", a->preset, "cooperator preset (fast, paper, smoke) or JSON file")->capture_default_str();
-  c->add_option("--seed", a->seed, "run seed")->capture_default_str();
+  c->add_option("--pool", a->spec.pool, "population directory (goat train pop) whose pool members are the partners");
+  c->add_option("--method", a->spec.method,
+                "name recorded in the checkpoints (default: fcp for an sp population, else its method)");
+  c->add_option("--preset", a->spec.preset, "cooperator preset (fast, paper, smoke) or JSON file")->capture_default_str();
+  c->add_option("--seed", a->spec.seed, "run seed")->capture_default_str();
   c->add_option("--out", a->out, "run directory")->required();
   c->add_flag("--resume", a->resume, "continue the run in --out from its newest checkpoint");
   c->add_option("--iterations", a->iterations, "stop after this many more iterations")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   c->add_option("--threads", a->threads, "threads (default: the preset's)")->check(CLI::Range(1, 256));
-  c->add_option("--matmul", a->matmul, "convolution products: fp32 or bf16 (default: the preset's)")
+  c->add_option("--matmul", a->spec.matmul, "convolution products: fp32 or bf16 (default: the preset's)")
       ->check(CLI::IsMember({"fp32", "bf16"}));
-  c->add_option("--eval-pool", a->eval_pools,
+  c->add_option("--eval-pool", a->spec.eval_pools,
                 "population whose held-out mid/final members evaluate the cooperator (repeatable; the pool's own "
                 "held-out members always do)");
-  c->add_option("--eval-agent", a->eval_agents, "scripted evaluation partner, e.g. greedy (repeatable)");
+  c->add_option("--eval-agent", a->spec.eval_agents, "scripted evaluation partner, e.g. greedy (repeatable)");
   runner = [a, c] { return c->parsed() ? RunTrainCoop(*a) : -1; };
 }
 

@@ -24,6 +24,7 @@ Runner RegisterServe(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
 Runner RegisterVae(CLI::App& app);
+Runner RegisterReproduce(CLI::App& app);
 void RegisterTrainPop(CLI::App& train, std::function<int()>& runner);
 void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner);
 void RegisterTrainLatent(CLI::App& train, std::function<int()>& runner);

@@ -36,6 +36,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterRender);
   add(goat::cli::RegisterTrain);
   add(goat::cli::RegisterVae);
+  add(goat::cli::RegisterReproduce);
   add(goat::cli::RegisterImportHumanData);
   add(goat::cli::RegisterPlot);
   try {

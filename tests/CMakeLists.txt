@@ -79,6 +79,13 @@ add_test(NAME cli_train_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/train_cli_test.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_train_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")
+# The whole smoke pipeline takes minutes in a release build; under the sanitizers it would take
+# most of an hour, so that half runs its stages' own tests (cli_pop_contract) instead.
+if(NOT GOAT_SANITIZE)
+  add_test(NAME cli_reproduce_contract
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/reproduce_cli_test.sh $<TARGET_FILE:goat_cli>)
+  set_tests_properties(cli_reproduce_contract PROPERTIES TIMEOUT 1200 LABELS "unit;cli")
+endif()
 add_test(NAME cli_pop_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pop_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_pop_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")

@@ -14,6 +14,7 @@ goat_add_library(goat_training
     population.cc
     vae.cc
     latent.cc
+    pipeline.cc
     cmg.cc
     human_data.cc
     bc.cc

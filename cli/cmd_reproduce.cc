@@ -1,0 +1,172 @@
+// goat reproduce overcooked: the paper's Overcooked pipeline (populations → VAE → cooperators →
+// evaluation), resumable stage by stage, with a Markdown + PNG report.
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "cli/commands.h"
+#include "cli/draw.h"
+#include "cli/files.h"
+#include "game/check.h"
+#include "training/pipeline.h"
+
+namespace goat::cli {
+
+namespace {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+struct ReproduceArgs {
+  std::string layout = "diverse_counter_circuit_6x5";
+  std::string preset = "fast";
+  std::string out;
+  int threads = 0;
+  std::string matmul;
+  int seeds = 0;
+  std::vector<std::string> methods;
+};
+
+std::string Pm(const json& j) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.1f ± %.1f", j["mean"].get<double>(), j["se"].get<double>());
+  return b;
+}
+
+// Mean over seeds of each method's evaluation curve (the mean over its held-out partners).
+std::vector<plot::Series> Curves(const fs::path& dir, const json& results) {
+  std::vector<plot::Series> out;
+  for (auto it = results["methods"].begin(); it != results["methods"].end(); ++it) {
+    std::map<int64_t, std::vector<double>> at;
+    for (const auto& s : it.value()["seeds"]) {
+      const fs::path m = dir / "coop" / it.key() / ("seed" + std::to_string(s["seed"].get<int>())) / "metrics.jsonl";
+      if (!fs::exists(m)) continue;
+      std::istringstream lines(ReadAll(m.string()));
+      std::string line;
+      while (std::getline(lines, line)) {
+        const json j = json::parse(line, nullptr, false);
+        if (j.is_discarded() || !j.contains("eval")) continue;
+        double h = 0;
+        int n = 0;
+        for (auto p = j["eval"].begin(); p != j["eval"].end(); ++p)
+          if (p.key() != "greedy") {
+            h += p.value()["mean"].get<double>();
+            ++n;
+          }
+        if (n) at[j["env_steps"].get<int64_t>()].push_back(h / n);
+      }
+    }
+    plot::Series s;
+    s.name = it.key();
+    for (const auto& [x, ys] : at) {
+      double m = 0;
+      for (double y : ys) m += y / ys.size();
+      s.x.push_back(static_cast<double>(x));
+      s.y.push_back(m);
+    }
+    out.push_back(s);
+  }
+  return out;
+}
+
+void WriteReport(const fs::path& dir, const json& r) {
+  std::ostringstream md;
+  md << "# Overcooked pipeline: " << r["layout"].get<std::string>() << ", preset " << r["preset"].get<std::string>()
+     << "\n\nFinal checkpoints, mean ± s.e. over seeds of each seed's mean team return (both seats) with the "
+        "held-out self-play partners (mid and final checkpoints) and with the scripted `greedy` agent.\n\n"
+     << "| method | seeds | held-out partners | greedy |\n|---|---|---|---|\n";
+  std::vector<std::string> rows, cols;
+  std::vector<std::vector<double>> mean, se;
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+    const json& m = it.value();
+    md << "| " << it.key() << " | " << m["seeds"].size() << " | " << Pm(m["held_out"]) << " | " << Pm(m["greedy"])
+       << " |\n";
+  }
+  // Method × partner matrix (mean ± s.e. over seeds).
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+    if (it.value()["seeds"].empty()) continue;
+    if (cols.empty())
+      for (auto p = it.value()["seeds"][0]["partners"].begin(); p != it.value()["seeds"][0]["partners"].end(); ++p)
+        cols.push_back(p.key());
+    rows.push_back(it.key());
+    std::vector<double> mrow, srow;
+    for (const std::string& c : cols) {
+      std::vector<double> v;
+      for (const auto& s : it.value()["seeds"]) v.push_back(s["partners"][c]["mean"].get<double>());
+      double m = 0, var = 0;
+      for (double x : v) m += x / v.size();
+      for (double x : v) var += (x - m) * (x - m);
+      mrow.push_back(m);
+      srow.push_back(v.size() > 1 ? std::sqrt(var / (v.size() - 1) / v.size()) : 0.0);
+    }
+    mean.push_back(mrow);
+    se.push_back(srow);
+  }
+  md << "\nQuality gate (self-play of the population finals): SP " << r["gate"]["sp_finals"].get<double>() << ", MEP "
+     << r["gate"]["mep_finals"].get<double>() << " (gate " << r["gate"]["gate"].get<double>() << ": "
+     << (r["gate"]["passed"].get<bool>() ? "passed" : "FAILED") << ").\n\n| stage | wall time (s) |\n|---|---|\n";
+  for (auto it = r["stages_wall_s"].begin(); it != r["stages_wall_s"].end(); ++it) {
+    char b[64];
+    std::snprintf(b, sizeof b, "%.0f", it.value().get<double>());
+    md << "| " << it.key() << " | " << b << " |\n";
+  }
+  try {
+    WriteLineCharts((dir / "curves.png").string(),
+                    {plot::Panel{"held-out partners (mean over seeds)", "env steps", Curves(dir, r)}});
+    md << "\n![learning curves](curves.png)\n";
+    if (!rows.empty()) {
+      WriteHeatmap((dir / "matrix.png").string(), "final checkpoints x evaluation partners", rows, cols, mean, se);
+      md << "\n![evaluation matrix](matrix.png)\n";
+    }
+  } catch (const InputError& e) {
+    md << "\n(figures not drawn: " << e.what() << ")\n";
+  }
+  WriteAtomic(dir / "report.md", md.str());
+}
+
+int RunReproduceOvercooked(const ReproduceArgs& a) {
+  training::PipelinePlan plan = training::PipelinePlan::For(a.layout, a.preset);
+  plan.threads = a.threads;
+  plan.matmul = a.matmul;
+  if (a.seeds > 0) plan.seeds = a.seeds;
+  if (!a.methods.empty()) plan.methods = a.methods;
+  for (const std::string& m : plan.methods)
+    if (m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax")
+      throw InputError("--methods: fcp, mep, gamma, goat, minimax; not " + m);
+  training::PipelineOptions o;
+  o.log = [](const std::string& s) { std::fputs(s.c_str(), stderr); };
+  o.tty = isatty(STDERR_FILENO);
+  const json r = training::RunOvercookedPipeline(a.out, plan, o);
+  WriteReport(a.out, r);
+  std::printf("%s\n", r.dump().c_str());
+  return 0;
+}
+
+}  // namespace
+
+Runner RegisterReproduce(CLI::App& app) {
+  auto a = std::make_shared<ReproduceArgs>();
+  CLI::App* sub = app.add_subcommand("reproduce", "Reproduce the paper's experiments");
+  sub->require_subcommand(1);
+  CLI::App* oc = sub->add_subcommand(
+      "overcooked", "Populations -> VAE -> FCP / MEP / GAMMA / GOAT / MiniMax cooperators -> evaluation; resumable "
+                    "stage by stage (run it again to continue); writes results.json and report.md (+ PNG)");
+  oc->add_option("--layout", a->layout, "layout")->capture_default_str();
+  oc->add_option("--preset", a->preset, "smoke (minutes), fast (hours on 2 cores) or paper")->capture_default_str()
+      ->check(CLI::IsMember({"smoke", "fast", "paper"}));
+  oc->add_option("--out", a->out, "pipeline directory")->required();
+  oc->add_option("--threads", a->threads, "threads (default: the presets')")->check(CLI::Range(1, 256));
+  oc->add_option("--matmul", a->matmul, "convolution products: fp32 or bf16 (default: the presets')")
+      ->check(CLI::IsMember({"fp32", "bf16"}));
+  oc->add_option("--seeds", a->seeds, "cooperator seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
+  oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep gamma goat minimax)")->delimiter(',');
+  return [a, oc] { return oc->parsed() ? RunReproduceOvercooked(*a) : -1; };
+}
+
+}  // namespace goat::cli

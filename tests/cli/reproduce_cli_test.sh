@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# goat reproduce overcooked --preset smoke: the whole pipeline (populations, quality gate, VAE,
+# FCP / MEP / GAMMA / GOAT / MiniMax cooperators, evaluation, report), killed with SIGKILL after
+# its first stage and run again: it continues from where it stopped and finishes with every stage
+# marked done, results.json holding every method and report.md with its figures.
+# Usage: reproduce_cli_test.sh GOAT
+set -uo pipefail
+goat="$1"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+fail() { echo "FAIL: $*" >&2; exit 1; }
+out="$work/pipe"
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --out "$out" > /dev/null 2> "$work/first.err" &
+pid=$!
+for _ in $(seq 1 1200); do
+  [[ -f "$out/stages/pop_sp.json" ]] && break
+  sleep 0.1
+done
+kill -9 "$pid" 2> /dev/null
+wait "$pid" 2> /dev/null
+[[ -f "$out/stages/pop_sp.json" ]] || fail "the first stage never finished: $(tail -3 "$work/first.err")"
+[[ ! -f "$out/results.json" ]] || fail "the pipeline finished before it was killed"
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --out "$out" > "$work/second.out" 2> "$work/second.err" \
+  || fail "resumed pipeline: $(tail -5 "$work/second.err")"
+grep -q "== stage pop_sp" "$work/second.err" && fail "the finished stage ran again"
+python3 - "$out" "$work/second.out" <<'PY' || fail "pipeline outputs"
+import json, os, sys
+d = sys.argv[1]
+r = json.load(open(d + "/results.json"))
+assert json.load(open(sys.argv[2])) == r
+assert set(r["methods"]) == {"fcp", "mep", "gamma", "goat", "minimax"}, r["methods"].keys()
+for m, v in r["methods"].items():
+    assert len(v["seeds"]) == 1 and set(v["seeds"][0]["partners"]) == {"sp2_mid", "sp2_final", "greedy"}, (m, v)
+    assert v["held_out"]["mean"] >= 0 and v["greedy"]["mean"] >= 0, v
+stages = ["pop_sp", "pop_mep", "gate", "vae", "evaluate"] + ["coop_%s_seed1" % m for m in r["methods"]]
+for s in stages:
+    j = json.load(open("%s/stages/%s.json" % (d, s)))
+    assert j["done"] and j["wall_s"] >= 0, (s, j)
+    assert s in r["stages_wall_s"], s
+pop = json.load(open(d + "/pops/sp/population.json"))
+assert [m["role"] for m in pop["members"]].count("held_out") == 3, pop
+md = open(d + "/report.md").read()
+assert "| goat | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
+for f in ["curves.png", "matrix.png"]:
+    assert os.path.getsize(os.path.join(d, f)) > 1000, f
+PY
+# Another layout into the same directory is refused.
+"$goat" reproduce overcooked --layout counter_circuit_o_1order --preset smoke --out "$out" > /dev/null 2>&1
+[[ $? == 2 ]] || fail "a pipeline for another layout was not refused"
+"$goat" reproduce overcooked --layout no_such_layout --preset smoke --out "$work/bad" > /dev/null 2>&1
+[[ $? == 2 ]] || fail "a bad layout was not refused"
+[[ ! -e "$work/bad/pipeline.json" ]] || fail "a refused pipeline left files behind"
+echo "reproduce CLI: all checks passed"
