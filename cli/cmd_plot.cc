@@ -10,6 +10,7 @@
 #include "cli/draw.h"
 #include "game/check.h"
 #include "plot/plot.h"
+#include "training/latent.h"
 
 namespace goat::cli {
 
@@ -22,7 +23,10 @@ struct PlotArgs {
   std::string out;
 };
 
-int RunPlot(const PlotArgs& a) {
+}  // namespace
+
+nlohmann::json PlotRunDirectory(const std::string& run, const std::string& out_png) {
+  PlotArgs a{run, out_png};
   const fs::path metrics = fs::path(a.run) / "metrics.jsonl";
   std::ifstream in(metrics);
   if (!in) throw InputError(metrics.string() + ": no metrics (is " + a.run + " a run directory?)");
@@ -83,8 +87,61 @@ int RunPlot(const PlotArgs& a) {
     }
   }
   const std::string out = a.out.empty() ? (fs::path(a.run) / "curves.png").string() : a.out;
+  const training::LatentTrace lt = training::ReadLatentTrace(rows);
+  if (!lt.iterations.empty()) {
+    // GOAT / MiniMax: the adversary's figures and latents.
+    plot::Panel regret{"adversary: returns of the generated partners", "iteration", {}};
+    plot::Series sp{"self-play J_SP", {}, {}}, xp{"cross-play J_XP", {}, {}}, rg{"raw regret", {}, {}};
+    plot::Series norm{"mean |z'|", {}, {}}, prior{"prior E|z|", {}, {}}, out_ball{"share outside the prior's 95% ball", {}, {}};
+    for (const auto& r : rows) {
+      if (!r.contains("adversary")) continue;
+      const double it = r["iteration"].get<double>();
+      const nlohmann::json& ad = r["adversary"];
+      if (ad["vae_vs_vae_reward"].is_number()) sp.x.push_back(it), sp.y.push_back(ad["vae_vs_vae_reward"].get<double>());
+      xp.x.push_back(it), xp.y.push_back(ad["xp_reward"].get<double>());
+      if (ad["raw_regret"].is_number()) rg.x.push_back(it), rg.y.push_back(ad["raw_regret"].get<double>());
+    }
+    for (size_t i = 0; i < lt.iterations.size(); ++i) {
+      norm.x.push_back(static_cast<double>(lt.iterations[i]));
+      norm.y.push_back(lt.mean_norm[i]);
+      prior.x.push_back(static_cast<double>(lt.iterations[i]));
+      prior.y.push_back(lt.prior_mean_norm);
+      out_ball.x.push_back(static_cast<double>(lt.iterations[i]));
+      out_ball.y.push_back(lt.outside_ball[i]);
+    }
+    for (plot::Series* s : {&sp, &xp, &rg})
+      if (!s->x.empty()) regret.series.push_back(*s);
+    panels.push_back(regret);
+    panels.push_back({"latent norm", "iteration", {norm, prior}});
+    panels.push_back({"latents outside N(0, I)'s 95% ball", "iteration", {out_ball}});
+    plot::Scatter sc;
+    sc.title = "adversary's latents z' over training (2 principal directions)";
+    sc.x_label = "PC 1";
+    sc.y_label = "PC 2";
+    sc.color_label = "iteration " + std::to_string(lt.iterations.front()) + " (blue) to " +
+                     std::to_string(lt.iterations.back()) + " (red)";
+    sc.circle_label = "95% of N(0, I) projected";
+    sc.radius = 2.4477;  // sqrt(chi2_2(0.95))
+    sc.x = lt.x;
+    sc.y = lt.y;
+    const double first = static_cast<double>(lt.iterations.front()), last = static_cast<double>(lt.iterations.back());
+    for (int64_t it : lt.iteration) sc.t.push_back(last > first ? (static_cast<double>(it) - first) / (last - first) : 0.0);
+    cli::WriteScatter((fs::path(a.run) / "latents.png").string(), sc);
+  }
   cli::WriteLineCharts(out, panels);
-  std::printf("{\"png\":\"%s\",\"points\":%zu}\n", out.c_str(), rows.size());
+  nlohmann::json res = {{"png", out}, {"points", rows.size()}};
+  if (!lt.iterations.empty()) {
+    res["latents_png"] = (fs::path(a.run) / "latents.png").string();
+    res["latent_mean_norm"] = {{"first", lt.mean_norm.front()}, {"last", lt.mean_norm.back()}, {"prior", lt.prior_mean_norm}};
+    res["latent_outside_prior_ball"] = {{"first", lt.outside_ball.front()}, {"last", lt.outside_ball.back()}};
+  }
+  return res;
+}
+
+namespace {
+
+int RunPlot(const PlotArgs& a) {
+  std::printf("%s\n", PlotRunDirectory(a.run, a.out).dump().c_str());
   return 0;
 }
 

@@ -117,6 +117,24 @@ void WriteReport(const fs::path& dir, const json& r) {
     md << "| " << it.key() << " | " << b << " |\n";
   }
   try {
+    // Each cooperator run's own curves; GOAT's and MiniMax's latents.
+    for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it)
+      for (const auto& sd : it.value()["seeds"]) {
+        const fs::path run = dir / "coop" / it.key() / ("seed" + std::to_string(sd["seed"].get<int>()));
+        const json p = PlotRunDirectory(run.string());
+        if (p.contains("latents_png") && sd["seed"].get<int>() == 1) {
+          char b[256];
+          std::snprintf(b, sizeof b,
+                        "\n%s seed 1: mean |z'| %.2f in the first iteration, %.2f in the last (prior E|z| %.2f); "
+                        "share outside the prior's 95%% ball %.2f -> %.2f.\n\n![%s latents](%s)\n",
+                        it.key().c_str(), p["latent_mean_norm"]["first"].get<double>(),
+                        p["latent_mean_norm"]["last"].get<double>(), p["latent_mean_norm"]["prior"].get<double>(),
+                        p["latent_outside_prior_ball"]["first"].get<double>(),
+                        p["latent_outside_prior_ball"]["last"].get<double>(), it.key().c_str(),
+                        fs::relative(run / "latents.png", dir).c_str());
+          md << b;
+        }
+      }
     WriteLineCharts((dir / "curves.png").string(),
                     {plot::Panel{"held-out partners (mean over seeds)", "env steps", Curves(dir, r)}});
     md << "\n![learning curves](curves.png)\n";

@@ -4,6 +4,8 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
 
 namespace goat::cli {
 
@@ -15,6 +17,9 @@ Runner RegisterBench(CLI::App& app);
 Runner RegisterEval(CLI::App& app);
 Runner RegisterImportHumanData(CLI::App& app);
 Runner RegisterPlot(CLI::App& app);
+// goat plot's work: RUN/curves.png (or out_png) and, for GOAT / MiniMax runs, RUN/latents.png;
+// returns the summary it prints.
+nlohmann::json PlotRunDirectory(const std::string& run, const std::string& out_png = "");
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner);

@@ -73,4 +73,6 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
   Check(Draw().heatmap(path, title, rows, cols, mean, stderr_));
 }
 
+void WriteScatter(const std::string& path, const plot::Scatter& s) { Check(Draw().scatter(path, s)); }
+
 }  // namespace goat::cli

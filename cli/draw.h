@@ -21,8 +21,9 @@ struct DrawApi {
   std::string (*heatmap)(const std::string& path, const std::string& title, const std::vector<std::string>& rows,
                          const std::vector<std::string>& cols, const std::vector<std::vector<double>>& mean,
                          const std::vector<std::vector<double>>& stderr_) = nullptr;
+  std::string (*scatter)(const std::string& path, const plot::Scatter& s) = nullptr;
 };
-constexpr int kDrawAbi = 1;
+constexpr int kDrawAbi = 2;
 
 // The loaded plug-in (loaded once); InputError saying where it was looked for when it is missing.
 const DrawApi& Draw();
@@ -34,5 +35,7 @@ void WriteLineCharts(const std::string& path, const std::vector<plot::Panel>& pa
 void WriteHeatmap(const std::string& path, const std::string& title, const std::vector<std::string>& rows,
                   const std::vector<std::string>& cols, const std::vector<std::vector<double>>& mean,
                   const std::vector<std::vector<double>>& stderr_);
+
+void WriteScatter(const std::string& path, const plot::Scatter& s);
 
 }  // namespace goat::cli

@@ -42,7 +42,11 @@ std::string Heatmap(const std::string& path, const std::string& title, const std
   return Guard([&] { plot::WriteHeatmap(path, title, rows, cols, mean, se); });
 }
 
-const DrawApi kApi{kDrawAbi, RenderReplay, LineCharts, Heatmap};
+std::string ScatterPlot(const std::string& path, const plot::Scatter& s) {
+  return Guard([&] { plot::WriteScatter(path, s); });
+}
+
+const DrawApi kApi{kDrawAbi, RenderReplay, LineCharts, Heatmap, ScatterPlot};
 
 }  // namespace
 }  // namespace goat::cli

@@ -180,4 +180,58 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
   Write(path, img);
 }
 
+void WriteScatter(const std::string& path, const Scatter& s, int width, int height) {
+  if (s.x.size() != s.y.size() || s.x.size() != s.t.size()) throw InputError("scatter: x, y and t differ in length");
+  if (s.x.empty()) throw InputError("scatter: no points");
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int left = 56, right = 20, top = 56, bottom = 84;
+  double lim = s.radius * 1.15;
+  for (size_t i = 0; i < s.x.size(); ++i) lim = std::max({lim, std::fabs(s.x[i]), std::fabs(s.y[i])});
+  lim = lim > 0 ? lim * 1.05 : 1.0;
+  const int pw = width - left - right, ph = height - top - bottom, side = std::min(pw, ph);
+  const int ox = left + (pw - side) / 2, oy = top + (ph - side) / 2;
+  auto px = [&](double x, double y) {
+    return cv::Point(ox + static_cast<int>((x + lim) / (2 * lim) * side), oy + static_cast<int>((lim - y) / (2 * lim) * side));
+  };
+  Text(img, s.title, {8, 24}, 0.55, {0, 0, 0}, 1);
+  cv::rectangle(img, {ox, oy}, {ox + side, oy + side}, cv::Scalar(160, 160, 160), 1);
+  const Ticks ticks = NiceTicks(-lim, lim, 4);
+  for (size_t k = 0; k < ticks.values.size(); ++k) {
+    const cv::Point a = px(ticks.values[k], -lim), b = px(-lim, ticks.values[k]);
+    cv::line(img, {a.x, oy}, {a.x, oy + side}, cv::Scalar(235, 235, 235), 1);
+    cv::line(img, {ox, b.y}, {ox + side, b.y}, cv::Scalar(235, 235, 235), 1);
+    Text(img, ticks.labels[k], {a.x - 10, oy + side + 16}, 0.38, {80, 80, 80});
+    Text(img, ticks.labels[k], {ox - 40, b.y + 4}, 0.38, {80, 80, 80});
+  }
+  Text(img, s.x_label, {ox + side / 2 - 30, oy + side + 34}, 0.42, {0, 0, 0});
+  Text(img, s.y_label, {ox, oy - 8}, 0.42, {0, 0, 0});
+  if (s.radius > 0) {
+    const cv::Point c = px(0, 0);
+    const int r = static_cast<int>(s.radius / (2 * lim) * side);
+    for (int a = 0; a < 360; a += 10) cv::ellipse(img, c, {r, r}, 0, a, a + 5, cv::Scalar(90, 90, 90), 1, cv::LINE_AA);
+  }
+  for (size_t i = 0; i < s.x.size(); ++i) {
+    const double t = std::clamp(s.t[i], 0.0, 1.0);
+    const cv::Scalar color(255 * (1 - t), 60, 255 * t);  // BGR: blue early, red late
+    cv::circle(img, px(s.x[i], s.y[i]), 2, color, cv::FILLED, cv::LINE_AA);
+  }
+  if (s.radius > 0) {  // again on top of the points, so that a crowded centre does not hide it
+    const cv::Point c = px(0, 0);
+    const int r = std::max(2, static_cast<int>(s.radius / (2 * lim) * side));
+    for (int a = 0; a < 360; a += 20) cv::ellipse(img, c, {r, r}, 0, a, a + 10, cv::Scalar(0, 0, 0), 2, cv::LINE_AA);
+  }
+  // Legend: the colour ramp and the circle.
+  const int ly = height - 18;
+  for (int k = 0; k <= 100; ++k) {
+    const double t = k / 100.0;
+    cv::line(img, {left + 2 * k, ly}, {left + 2 * k, ly + 8}, cv::Scalar(255 * (1 - t), 60, 255 * t), 1);
+  }
+  Text(img, s.color_label, {left + 210, ly + 9}, 0.4, {0, 0, 0});
+  if (s.radius > 0 && !s.circle_label.empty()) {
+    for (int k = 0; k < 4; ++k) cv::line(img, {left + 12 * k, ly - 14}, {left + 12 * k + 6, ly - 14}, cv::Scalar(90, 90, 90), 1);
+    Text(img, s.circle_label, {left + 54, ly - 10}, 0.4, {60, 60, 60});
+  }
+  Write(path, img);
+}
+
 }  // namespace goat::plot

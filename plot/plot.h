@@ -37,4 +37,14 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
                   const std::vector<std::string>& col_names, const std::vector<std::vector<double>>& mean,
                   const std::vector<std::vector<double>>& stderr_);
 
+// A scatter plot of points (x[i], y[i]) coloured by t[i] ∈ [0, 1] (blue → red, e.g. early → late
+// in training), with a dashed reference circle of `radius` around the origin (0: none) and a
+// legend line for the colours.
+struct Scatter {
+  std::string title, x_label, y_label, color_label, circle_label;
+  std::vector<double> x, y, t;
+  double radius = 0;
+};
+void WriteScatter(const std::string& path, const Scatter& s, int width = 620, int height = 560);
+
 }  // namespace goat::plot

@@ -1,5 +1,7 @@
 #include "training/latent.h"
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 
@@ -371,6 +373,62 @@ void GoatTrainer::LoadState(const std::string& dir) {
   MappoTrainer::LoadState(dir);
   adversary_->LoadState(nn::ReadSafetensors(dir + "/adversary.safetensors").tensors);
   opt_->LoadStateDict(nn::ReadSafetensors(dir + "/adversary_adam.safetensors").tensors);
+}
+
+// ---- Latent traces ---------------------------------------------------------------------------------
+
+namespace {
+// χ²_k 95 % quantile (Wilson–Hilferty), good to < 0.5 % for k ≥ 2.
+double ChiSquare95(int k) {
+  const double a = 2.0 / (9.0 * k), zq = 1.6448536269514722;
+  return k * std::pow(1 - a + zq * std::sqrt(a), 3);
+}
+}  // namespace
+
+LatentTrace ReadLatentTrace(const std::vector<nlohmann::json>& lines) {
+  LatentTrace t;
+  std::vector<std::vector<double>> pts;
+  for (const auto& j : lines) {
+    if (!j.contains("latents") || !j["latents"].contains("z")) continue;
+    const int64_t it = j.value("iteration", int64_t{0});
+    double norm_sum = 0;
+    int outside = 0, n = 0;
+    for (const auto& z : j["latents"]["z"]) {
+      std::vector<double> v = z.get<std::vector<double>>();
+      if (t.z_dim == 0) t.z_dim = static_cast<int>(v.size());
+      if (static_cast<int>(v.size()) != t.z_dim) throw InputError("latents of different dimensions in one run");
+      double sq = 0;
+      for (double x : v) sq += x * x;
+      norm_sum += std::sqrt(sq);
+      outside += sq > ChiSquare95(t.z_dim);
+      ++n;
+      pts.push_back(std::move(v));
+      t.iteration.push_back(it);
+    }
+    if (n) {
+      t.iterations.push_back(it);
+      t.mean_norm.push_back(norm_sum / n);
+      t.outside_ball.push_back(static_cast<double>(outside) / n);
+    }
+  }
+  if (pts.empty()) return t;
+  const int D = t.z_dim;
+  Eigen::MatrixXd m = Eigen::MatrixXd::Zero(D, D);
+  for (const auto& v : pts) {
+    const Eigen::Map<const Eigen::VectorXd> x(v.data(), D);
+    m += x * x.transpose();
+  }
+  m /= static_cast<double>(pts.size());
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(m);
+  const Eigen::VectorXd a = es.eigenvectors().col(D - 1), b = D > 1 ? es.eigenvectors().col(D - 2).eval() : a;
+  for (const auto& v : pts) {
+    const Eigen::Map<const Eigen::VectorXd> x(v.data(), D);
+    t.x.push_back(a.dot(x));
+    t.y.push_back(b.dot(x));
+  }
+  // E‖z‖ = √2 Γ((k+1)/2) / Γ(k/2).
+  t.prior_mean_norm = std::sqrt(2.0) * std::exp(std::lgamma((D + 1) / 2.0) - std::lgamma(D / 2.0));
+  return t;
 }
 
 }  // namespace goat::training

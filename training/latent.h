@@ -117,4 +117,20 @@ class GoatTrainer : public GammaTrainer {
   int64_t sp_steps_ = 0;  // decoder-only steps, not counted in the budget
 };
 
+// ---- The adversary's latents over training (Fig. 4) ------------------------------------------------
+
+// Every iteration's z' from a run's metrics lines ("latents"), projected on the two principal
+// directions of all of them (uncentred, so the prior's N(0, I) stays a unit circle around the
+// origin), and per iteration the mean ‖z'‖ and the share outside the prior's 95 % ball
+// (‖z‖² > χ²₁₆(0.95)).
+struct LatentTrace {
+  std::vector<int64_t> iteration;   // per point
+  std::vector<double> x, y;         // per point, projected
+  std::vector<int64_t> iterations;  // per iteration
+  std::vector<double> mean_norm, outside_ball;
+  int z_dim = 0;
+  double prior_mean_norm = 0;       // E‖z‖ for z ~ N(0, I)
+};
+LatentTrace ReadLatentTrace(const std::vector<nlohmann::json>& metrics_lines);
+
 }  // namespace goat::training

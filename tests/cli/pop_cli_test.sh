@@ -151,6 +151,14 @@ for m in ["gamma", "goat", "minimax"]:
         assert sp == (3 * 2 * 20 if m == "goat" else 0), sp
 PY
 
+"$goat" plot "$work/goat" > "$work/plot.json" 2> "$work/plot.err" || fail "plot of a GOAT run: $(cat "$work/plot.err")"
+python3 - "$work/plot.json" <<'PY' || fail "GOAT plot output"
+import json, os, sys
+p = json.load(open(sys.argv[1]))
+assert os.path.getsize(p["latents_png"]) > 1000 and os.path.getsize(p["png"]) > 1000, p
+assert p["latent_mean_norm"]["prior"] > 0 and 0 <= p["latent_outside_prior_ball"]["last"] <= 1, p
+PY
+
 # Bad requests.
 expect2() { "$@" > /dev/null 2> "$work/bad.err"; [[ $? == 2 ]] || fail "not refused: $*"; }
 expect2 "$goat" train pop --method sp --layout cramped_room --preset "$work/tiny.json" --out "$work/sp"

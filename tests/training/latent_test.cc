@@ -211,5 +211,24 @@ TEST(Goat, MiniMaxSkipsThePartnerSelfPlay) {
   EXPECT_THROW(GoatTrainer(c, "cramped_room", 3, StandIn(), bad), InputError);
 }
 
+TEST(LatentTrace, ProjectsOnThePrincipalDirectionsAndMeasuresTheBall) {
+  // Two iterations of 3-D latents: the first inside the prior's ball, the second far along x.
+  std::vector<nlohmann::json> lines = {
+      {{"iteration", 1}, {"latents", {{"z", {{0.5, 0.0, 0.1}, {-0.5, 0.2, 0.0}}}}}},
+      {{"iteration", 2}, {"latents", {{"z", {{9.0, 0.0, 0.0}, {-9.0, 1.0, 0.0}}}}}},
+      {{"iteration", 3}, {"eval_sparse_return", 1.0}}};  // lines without latents are skipped
+  const LatentTrace t = ReadLatentTrace(lines);
+  ASSERT_EQ(t.iterations, (std::vector<int64_t>{1, 2}));
+  EXPECT_EQ(t.z_dim, 3);
+  ASSERT_EQ(t.x.size(), 4u);
+  // The first principal direction is ±x: the projections keep |x|.
+  EXPECT_NEAR(std::fabs(t.x[2]), 9.0, 0.05);
+  EXPECT_NEAR(t.mean_norm[0], (std::sqrt(0.26) + std::sqrt(0.29)) / 2, 1e-9);
+  EXPECT_EQ(t.outside_ball[0], 0.0);
+  EXPECT_EQ(t.outside_ball[1], 1.0);  // 81 > χ²₃(0.95) ≈ 7.8
+  EXPECT_NEAR(t.prior_mean_norm, 1.5957691, 1e-6);  // E‖z‖ for k = 3: 2√(2/π)
+  EXPECT_TRUE(ReadLatentTrace({{{"iteration", 1}}}).iterations.empty());
+}
+
 }  // namespace
 }  // namespace goat::training
