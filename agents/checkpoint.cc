@@ -1,5 +1,7 @@
 #include "agents/checkpoint.h"
 
+#include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -20,16 +22,33 @@ ActorNetwork::ActorNetwork(const CheckpointConfig& c) : c_(c) {
     rnn_ = std::make_unique<RecurrentNet>(nc);
   } else if (c.type == "mlp") {
     mlp_ = std::make_unique<MlpPolicy>(c.channels, c.hidden, c.outputs);
+  } else if (c.type == "latent") {
+    if (c.z.empty()) throw InputError("a latent actor needs its z");
+    latent_ = std::make_unique<LatentRecurrentActor>(c.channels, c.width, c.height, static_cast<int>(c.z.size()),
+                                                     c.outputs, c.hidden, c.conv);
   } else {
-    throw InputError("architecture.type '" + c.type + "' is unknown (recurrent, feedforward, mlp)");
+    throw InputError("architecture.type '" + c.type + "' is unknown (recurrent, feedforward, mlp, latent)");
   }
 }
 
-nn::Module& ActorNetwork::module() { return rnn_ ? static_cast<nn::Module&>(*rnn_) : *mlp_; }
+nn::Module& ActorNetwork::module() {
+  if (rnn_) return *rnn_;
+  if (latent_) return *latent_;
+  return *mlp_;
+}
 
 void ActorNetwork::Init(Rng& rng) {
   if (rnn_) rnn_->Init(rng);
   if (mlp_) mlp_->Init(rng);
+  if (latent_) latent_->Init(rng);
+}
+
+void ActorNetwork::LatentStep(const nn::Tensor& obs, nn::Tensor& h, const float* masks, nn::Tensor& out) {
+  GOAT_CHECK(latent_, "LatentStep on a network without a latent");
+  const int B = obs.dim(0), Z = static_cast<int>(c_.z.size());
+  side_.Resize({B, Z});
+  for (int b = 0; b < B; ++b) std::copy(c_.z.begin(), c_.z.end(), side_.data() + static_cast<int64_t>(b) * Z);
+  latent_->Step(obs, side_, h, masks, out);
 }
 
 std::string CheckpointConfigJson(const CheckpointConfig& c) {
@@ -43,6 +62,7 @@ std::string CheckpointConfigJson(const CheckpointConfig& c) {
   if (c.type != "mlp")
     out += ", \"conv\": [" + std::to_string(c.conv[0]) + ", " + std::to_string(c.conv[1]) + ", " +
            std::to_string(c.conv[2]) + "]";
+  if (c.type == "latent") out += ", \"z_dim\": " + std::to_string(c.z.size());
   out += "},\n  \"observation\": ";
   AppendJsonString(out, c.observation);
   out += ",\n  \"layout\": ";
@@ -50,8 +70,17 @@ std::string CheckpointConfigJson(const CheckpointConfig& c) {
   out += ",\n  \"old_dynamics\": " + std::string(c.old_dynamics ? "true" : "false") +
          ",\n  \"horizon\": " + std::to_string(c.horizon) + ",\n  \"algorithm\": ";
   AppendJsonString(out, c.algorithm);
-  out += ",\n  \"seed\": " + std::to_string(c.seed) + ",\n  \"steps\": " + std::to_string(c.steps) +
-         ",\n  \"metrics\": " + c.metrics_json + "\n}\n";
+  out += ",\n  \"seed\": " + std::to_string(c.seed) + ",\n  \"steps\": " + std::to_string(c.steps);
+  if (c.type == "latent") {
+    out += ",\n  \"z\": [";
+    for (size_t i = 0; i < c.z.size(); ++i) {
+      char b[32];
+      std::snprintf(b, sizeof b, "%s%.9g", i ? ", " : "", static_cast<double>(c.z[i]));
+      out += b;
+    }
+    out += "]";
+  }
+  out += ",\n  \"metrics\": " + c.metrics_json + "\n}\n";
   return out;
 }
 
@@ -60,7 +89,7 @@ CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source
   if (!v.is_dict()) fail("config must be a JSON object");
   static const char* kKeys[] = {"format", "version",      "architecture", "observation",
                                 "layout", "old_dynamics", "horizon",      "algorithm",
-                                "seed",   "steps",        "metrics"};
+                                "seed",   "steps",        "metrics",      "z"};
   for (const auto& [k, val] : v.as_dict()) {
     bool ok = false;
     for (const char* key : kKeys) ok |= k == key;
@@ -90,7 +119,7 @@ CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source
   if (!a.is_dict()) fail("\"architecture\" must be an object");
   for (const auto& [k, val] : a.as_dict())
     if (k != "type" && k != "width" && k != "height" && k != "channels" && k != "hidden" &&
-        k != "outputs" && k != "conv")
+        k != "outputs" && k != "conv" && k != "z_dim")
       fail("architecture: unknown key \"" + k + "\"");
   c.type = str(a, "type");
   c.width = static_cast<int>(integer(a, "width", 1, kMaxSide));
@@ -124,6 +153,20 @@ CheckpointConfig ParseCheckpointConfig(const Value& v, const std::string& source
   c.algorithm = str(v, "algorithm");
   c.seed = integer(v, "seed", 0, INT64_MAX);
   c.steps = integer(v, "steps", 0, INT64_MAX);
+  if (c.type == "latent") {
+    const int64_t zd = integer(a, "z_dim", 1, 1024);
+    const Value& z = need(v, "z");
+    if (!z.is_list() || static_cast<int64_t>(z.as_list().size()) != zd)
+      fail("\"z\" must be a list of architecture.z_dim numbers");
+    for (const Value& x : z.as_list()) {
+      if (!x.is_number()) fail("\"z\" must hold numbers");
+      const double d = x.as_number();
+      if (!std::isfinite(d)) fail("\"z\" must hold finite numbers");
+      c.z.push_back(static_cast<float>(d));
+    }
+  } else if (v.Find("z") || a.Find("z_dim")) {
+    fail("only a latent actor has \"z\" and architecture.z_dim");
+  }
   const Value& m = need(v, "metrics");
   if (!m.is_dict()) fail("\"metrics\" must be an object");
   c.metrics_json = ToJson(m, true);
@@ -246,6 +289,10 @@ int NetworkAgent::Act(const State& s, Rng& rng) {
     obs_.Resize({1, layout_->width(), layout_->height(), kLosslessChannels});
     EncodeLossless(*layout_, s, seat_, c.horizon, obs_.data());
     net->Step(obs_, h_, nullptr, out_);
+  } else if (actor.latent()) {
+    obs_.Resize({1, layout_->width(), layout_->height(), kLosslessChannels});
+    EncodeLossless(*layout_, s, seat_, c.horizon, obs_.data());
+    actor.LatentStep(obs_, h_, nullptr, out_);
   } else {
     // Featurize writes every player's vector; keep this seat's.
     std::vector<float> all(2 * static_cast<size_t>(FeaturizeSize(2)));

@@ -1,8 +1,9 @@
 // Checkpoints: a directory holding model.safetensors (parameters named "actor.<param>", optionally
 // "critic.<param>") and config.json:
 //   {"format": "goat-checkpoint", "version": 1,
-//    "architecture": {"type": "recurrent" | "feedforward" | "mlp", "width", "height", "channels",
-//                     "hidden", "outputs"},
+//    "architecture": {"type": "recurrent" | "feedforward" | "mlp" | "latent", "width", "height",
+//                     "channels", "hidden", "outputs", "conv", "z_dim" (latent)},
+//    "z": [...] (latent: the fixed latent of a decoded partner, z_dim values),
 //    "observation": "lossless" | "featurize", "layout": NAME, "old_dynamics": bool, "horizon": 400,
 //    "algorithm": "sp" | ..., "seed": N, "steps": N, "metrics": {...}}
 // Loading validates the config strictly and the tensors by name, shape and dtype.
@@ -14,6 +15,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "agents/agent.h"
 #include "agents/policy.h"
@@ -22,7 +24,9 @@
 namespace goat::agents {
 
 struct CheckpointConfig {
-  std::string type = "recurrent";  // recurrent (CNN+GRU), feedforward (CNN), mlp (featurize MLP)
+  // recurrent (CNN+GRU), feedforward (CNN), mlp (featurize MLP), latent (a VAE decoder with a fixed z:
+  // a decoded partner)
+  std::string type = "recurrent";
   int width = 0, height = 0, channels = 26, hidden = 64, outputs = 6;
   std::array<int, 3> conv = {32, 64, 32};  // CNN widths (recurrent / feedforward)
   std::string observation = "lossless";
@@ -33,6 +37,7 @@ struct CheckpointConfig {
   int64_t seed = 0;
   int64_t steps = 0;
   std::string metrics_json = "{}";  // kept verbatim
+  std::vector<float> z;             // latent: the decoder's fixed z
 };
 
 // The actor of a checkpoint: either a RecurrentNet (lossless) or an MlpPolicy (featurize).
@@ -46,12 +51,18 @@ class ActorNetwork {
   nn::Module& module();
   RecurrentNet* recurrent() { return rnn_.get(); }
   MlpPolicy* mlp() { return mlp_.get(); }
+  LatentRecurrentActor* latent() { return latent_.get(); }
+  // One step of a decoded partner for a batch: obs [B, W, H, 26], h [B, hidden] (zeroed where
+  // masks[b] == 0, then advanced) → logits [B, 6], with the config's z for every row.
+  void LatentStep(const nn::Tensor& obs, nn::Tensor& h, const float* masks, nn::Tensor& out);
   void Init(Rng& rng);
 
  private:
   CheckpointConfig c_;
   std::unique_ptr<RecurrentNet> rnn_;
   std::unique_ptr<MlpPolicy> mlp_;
+  std::unique_ptr<LatentRecurrentActor> latent_;
+  nn::Tensor side_;
 };
 
 void SaveCheckpoint(const std::string& dir, ActorNetwork& actor);

@@ -2,6 +2,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <nlohmann/json.hpp>
@@ -26,7 +27,7 @@ struct VaeArgs {
   bool resume = false;
   int epochs = 0, threads = 0;
   // sample / encode
-  std::string vae, agent;
+  std::string vae, agent, write;  // write: folder for decoded-partner checkpoints
   double kappa = 46;
   int n = 4, episodes = 8, eval_episodes = 0;
 };
@@ -66,6 +67,15 @@ int RunVaeSample(const VaeArgs& a) {
   Rng rng(a.seed);
   const auto zs = training::SamplePrior(a.n, v.model->z_dim(), rng);
   json out = {{"vae", a.vae}, {"kappa", v.kappa}, {"epoch", v.epoch}, {"z", zs}};
+  if (!a.write.empty()) {
+    json dirs = json::array();
+    for (size_t i = 0; i < zs.size(); ++i) {
+      const std::string d = (std::filesystem::path(a.write) / ("z" + std::to_string(i + 1))).string();
+      training::SaveDecodedPartner(v, zs[i], d, std::filesystem::absolute(a.vae).string());
+      dirs.push_back(d);
+    }
+    out["checkpoints"] = dirs;
+  }
   if (a.eval_episodes > 0) {
     ThreadPool pool(2);
     json returns = json::array();
@@ -85,6 +95,10 @@ int RunVaeEncode(const VaeArgs& a) {
   ThreadPool pool(2);
   const std::vector<float> z = training::EncodePolicy(v, policy, a.episodes, a.seed, &pool);
   json out = {{"vae", a.vae}, {"kappa", v.kappa}, {"epoch", v.epoch}, {"agent", a.agent}, {"z", z}};
+  if (!a.write.empty()) {
+    training::SaveDecodedPartner(v, z, a.write, std::filesystem::absolute(a.vae).string());
+    out["checkpoint"] = a.write;
+  }
   if (a.eval_episodes > 0) {
     const overcooked::Layout layout = overcooked::Layout::Load(v.layout, overcooked::LayoutOptions{v.old_dynamics});
     out["agent_self_play_return"] =
@@ -120,6 +134,9 @@ Runner RegisterVae(CLI::App& app) {
     c->add_option("--seed", a->seed, "seed")->capture_default_str();
     c->add_option("--eval-episodes", a->eval_episodes, "also play the decoded partner in self-play, episodes per seat")
         ->check(CLI::Range(0, 100000));
+    c->add_option("--out", a->write,
+                  "write the decoded partner(s) as checkpoint directories (sample: OUT/z1, OUT/z2, ...; encode: OUT), "
+                  "playable by goat eval and the server");
   };
   CLI::App* s = sub->add_subcommand("sample", "Latents from the prior N(0, I) (JSON)");
   common(s);

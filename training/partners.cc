@@ -48,6 +48,7 @@ std::unique_ptr<PartnerGroup> NetworkPartner::Begin(const overcooked::Layout& la
 void NetworkPartner::Act(const PartnerStep& step, PartnerGroup& group, Rng& rng, int* actions) {
   auto& g = static_cast<HiddenGroup&>(group);
   if (actor_->mlp()) logits_ = actor_->mlp()->Forward(*step.obs);
+  else if (actor_->latent()) actor_->LatentStep(*step.obs, g.h, step.masks, logits_);
   else actor_->recurrent()->Step(*step.obs, g.h, step.masks, logits_);
   Sample(logits_, logp_, step.rows, rng, actions);
 }

@@ -7,6 +7,7 @@
 #include <set>
 #include <sstream>
 
+#include "agents/checkpoint.h"
 #include "agents/nn/heads.h"
 #include "agents/nn/optim.h"
 #include "agents/nn/safetensors.h"
@@ -781,6 +782,30 @@ std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<Part
   std::vector<float> z(sum.size());
   for (size_t d2 = 0; d2 < z.size(); ++d2) z[d2] = static_cast<float>(sum[d2] / n);
   return z;
+}
+
+void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const std::string& dir,
+                        const std::string& source) {
+  if (static_cast<int>(z.size()) != vae.model->z_dim())
+    throw InputError("decoded partner: z has " + std::to_string(z.size()) + " values, the VAE's z_dim is " +
+                     std::to_string(vae.model->z_dim()));
+  agents::CheckpointConfig c;
+  c.type = "latent";
+  c.width = vae.model->width();
+  c.height = vae.model->height();
+  c.channels = static_cast<int>(ov::kLosslessChannels);
+  c.hidden = vae.config.hidden;
+  c.outputs = 6;
+  c.conv = vae.config.conv;
+  c.layout = vae.layout;
+  c.old_dynamics = vae.old_dynamics;
+  c.horizon = vae.horizon;
+  c.algorithm = "vae";
+  c.z = z;
+  c.metrics_json = json{{"vae", source}, {"kappa", vae.kappa}, {"epoch", vae.epoch}}.dump();
+  agents::ActorNetwork a(c);
+  a.module().LoadState(vae.model->decoder().State());
+  ReplaceDirectory(dir, [&](const std::string& tmp) { agents::SaveCheckpoint(tmp, a); });
 }
 
 std::vector<std::vector<float>> SamplePrior(int n, int z_dim, Rng& rng) {

@@ -164,6 +164,11 @@ LoadedVae LoadVae(const std::filesystem::path& dir, double kappa);
 // seats), encoded, averaged.
 std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<PartnerPolicy>& policy, int episodes,
                                 uint64_t seed, ThreadPool* pool);
+// Writes a decoded partner — the VAE's decoder with a fixed z — as an ordinary checkpoint
+// directory (architecture type "latent"), so goat eval, the server and the trainers load it like
+// any other agent.
+void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const std::string& dir,
+                        const std::string& source);
 // Draws from the prior N(0, I).
 std::vector<std::vector<float>> SamplePrior(int n, int z_dim, Rng& rng);
 

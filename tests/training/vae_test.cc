@@ -11,6 +11,9 @@
 
 #include "game/check.h"
 #include "game/encodings.h"
+#include "agents/agent.h"
+#include "agents/checkpoint.h"
+#include "game/env.h"
 #include "training/vae.h"
 
 namespace goat::training {
@@ -176,6 +179,53 @@ TEST(VaeDataset, EveryOrderedPairReplaysAndRoundTrips) {
     EXPECT_NE(std::string(e.what()).find("truncated"), std::string::npos) << e.what();
   }
   fs::remove(file);
+}
+
+TEST(DecodedPartner, IsACheckpointThatActsLikeTheDecoderWithItsZ) {
+  const VaeConfig c = Tiny();
+  const ov::Layout L = ov::Layout::Load("cramped_room", ov::LayoutOptions{true});
+  LoadedVae v;
+  v.config = c;
+  v.layout = "cramped_room";
+  v.horizon = 12;
+  v.model = std::make_shared<VaeModel>(c, L.width(), L.height());
+  Rng init(8);
+  v.model->Init(init);
+  for (auto& [name, p] : v.model->decoder().Parameters())  // sharper than the 0.01 head, so logits differ
+    if (name.rfind("head", 0) == 0) {
+      for (int64_t i = 0; i < p->value.size(); ++i) p->value.data()[i] *= 100.f;
+      p->Touch();
+    }
+  std::shared_ptr<agents::LatentRecurrentActor> dec(v.model, &v.model->decoder());
+  v.decoder = std::make_shared<LatentActorDecoder>(dec, c.z_dim);
+  const std::vector<float> z = {0.5f, -1.25f, 2.0f};
+  const fs::path dir = fs::temp_directory_path() / ("goat_decoded_" + std::to_string(::getpid()));
+  SaveDecodedPartner(v, z, dir.string(), "test");
+  auto actor = agents::LoadCheckpoint(dir.string());
+  EXPECT_EQ(actor->config().type, "latent");
+  EXPECT_EQ(actor->config().z, z);
+  // Three steps of an episode: the checkpoint's logits equal the decoder's with z.
+  nn::Tensor obs({1, L.width(), L.height(), 26}), zt({1, 3}), h1({1, c.hidden}), h2({1, c.hidden}), o1, o2;
+  std::copy(z.begin(), z.end(), zt.data());
+  ov::Env env(L, 12);
+  for (int t = 0; t < 3; ++t) {
+    ov::EncodeLossless(L, env.state(), 0, 12, obs.data());
+    actor->LatentStep(obs, h1, nullptr, o1);
+    v.decoder->Step(obs, zt, h2, nullptr, o2);
+    for (int a = 0; a < 6; ++a) EXPECT_FLOAT_EQ(o1.data()[a], o2.data()[a]) << "step " << t;
+    const uint8_t joint[2] = {static_cast<uint8_t>(t % 4), 4};
+    env.Step(joint);
+  }
+  // Through the registry, as the server and goat eval load it.
+  auto agent = agents::MakeAgent(dir.string());
+  agent->Reset(L, 1);
+  Rng rng(1);
+  const int act = agent->Act(env.state(), rng);
+  EXPECT_GE(act, 0);
+  EXPECT_LT(act, 6);
+  // z of the wrong size is refused.
+  EXPECT_THROW(SaveDecodedPartner(v, {1.f}, dir.string(), "test"), InputError);
+  fs::remove_all(dir);
 }
 
 TEST(VaeConfig, PresetsParseAndBadKeysAreNamed) {
