@@ -14,6 +14,7 @@
 #include "cli/draw.h"
 #include "cli/files.h"
 #include "game/check.h"
+#include "training/cmg_methods.h"
 #include "training/pipeline.h"
 
 namespace goat::cli {
@@ -166,6 +167,38 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   return 0;
 }
 
+struct CmgArgs {
+  std::string game = "cmg_s_suboptimal";
+  int seeds = 4;
+  std::string out;
+};
+
+int RunReproduceCmg(const CmgArgs& a) {
+  const json r = training::ReproduceCmg(a.game, a.seeds, [](const std::string& s) { std::fputs(s.c_str(), stderr); });
+  fs::create_directories(a.out);
+  json results = r;
+  results.erase("heatmaps");
+  WriteAtomic(fs::path(a.out) / "results.json", results.dump(2) + "\n");
+  WriteAtomic(fs::path(a.out) / "heatmaps.json", json{{"n", r["n"]}, {"heatmaps", r["heatmaps"]}}.dump() + "\n");
+  const std::vector<std::string> order = {"sp", "mep", "trajedi", "comedi", "gamma", "goat", "goat_faithful", "minimax"};
+  std::vector<plot::MatrixImage> panels;
+  std::vector<std::string> names;
+  std::vector<double> mean, se;
+  for (const std::string& m : order) {
+    if (!r["methods"].contains(m)) continue;
+    panels.push_back({m, r["n"].get<int>(), r["heatmaps"][m].get<std::vector<double>>()});
+    names.push_back(m);
+    mean.push_back(r["methods"][m]["expected_reward"].get<double>());
+    se.push_back(r["methods"][m]["se"].get<double>());
+  }
+  cli::WriteMatrixImages((fs::path(a.out) / "heatmaps.png").string(), panels);
+  cli::WriteBars((fs::path(a.out) / "expected_reward.png").string(),
+            "expected reward with a uniform partner block (" + a.game + ", " + std::to_string(a.seeds) + " seeds)",
+            "mean +/- s.e.", names, mean, se);
+  std::printf("%s\n", results.dump().c_str());
+  return 0;
+}
+
 }  // namespace
 
 Runner RegisterReproduce(CLI::App& app) {
@@ -184,7 +217,18 @@ Runner RegisterReproduce(CLI::App& app) {
       ->check(CLI::IsMember({"fp32", "bf16"}));
   oc->add_option("--seeds", a->seeds, "cooperator seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
   oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep gamma goat minimax)")->delimiter(',');
-  return [a, oc] { return oc->parsed() ? RunReproduceOvercooked(*a) : -1; };
+  auto c = std::make_shared<CmgArgs>();
+  CLI::App* cm = sub->add_subcommand(
+      "cmg", "The Cooperative Matrix Game (algorithms 3.1): SP, MEP, TrajeDi, CoMeDi, the CMG VAE, GAMMA, GOAT (corrected "
+             "and as released) and MiniMax over --seeds seeds; writes results.json, heatmaps.json, heatmaps.png and "
+             "expected_reward.png under --out");
+  cm->add_option("--game", c->game, "matrix game (data/cmg/payoff_matrices.json)")->capture_default_str();
+  cm->add_option("--seeds", c->seeds, "seeds per method")->capture_default_str()->check(CLI::Range(1, 100));
+  cm->add_option("--out", c->out, "output directory")->required();
+  return [a, oc, c, cm] {
+    if (cm->parsed()) return RunReproduceCmg(*c);
+    return oc->parsed() ? RunReproduceOvercooked(*a) : -1;
+  };
 }
 
 }  // namespace goat::cli

@@ -74,5 +74,12 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
 }
 
 void WriteScatter(const std::string& path, const plot::Scatter& s) { Check(Draw().scatter(path, s)); }
+void WriteMatrixImages(const std::string& path, const std::vector<plot::MatrixImage>& panels) {
+  Check(Draw().matrix_images(path, panels));
+}
+void WriteBars(const std::string& path, const std::string& title, const std::string& y_label,
+               const std::vector<std::string>& names, const std::vector<double>& mean, const std::vector<double>& se) {
+  Check(Draw().bars(path, title, y_label, names, mean, se));
+}
 
 }  // namespace goat::cli

@@ -22,8 +22,12 @@ struct DrawApi {
                          const std::vector<std::string>& cols, const std::vector<std::vector<double>>& mean,
                          const std::vector<std::vector<double>>& stderr_) = nullptr;
   std::string (*scatter)(const std::string& path, const plot::Scatter& s) = nullptr;
+  std::string (*matrix_images)(const std::string& path, const std::vector<plot::MatrixImage>& panels) = nullptr;
+  std::string (*bars)(const std::string& path, const std::string& title, const std::string& y_label,
+                      const std::vector<std::string>& names, const std::vector<double>& mean,
+                      const std::vector<double>& se) = nullptr;
 };
-constexpr int kDrawAbi = 2;
+constexpr int kDrawAbi = 3;
 
 // The loaded plug-in (loaded once); InputError saying where it was looked for when it is missing.
 const DrawApi& Draw();
@@ -37,5 +41,8 @@ void WriteHeatmap(const std::string& path, const std::string& title, const std::
                   const std::vector<std::vector<double>>& stderr_);
 
 void WriteScatter(const std::string& path, const plot::Scatter& s);
+void WriteMatrixImages(const std::string& path, const std::vector<plot::MatrixImage>& panels);
+void WriteBars(const std::string& path, const std::string& title, const std::string& y_label,
+               const std::vector<std::string>& names, const std::vector<double>& mean, const std::vector<double>& se);
 
 }  // namespace goat::cli

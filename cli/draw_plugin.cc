@@ -46,7 +46,16 @@ std::string ScatterPlot(const std::string& path, const plot::Scatter& s) {
   return Guard([&] { plot::WriteScatter(path, s); });
 }
 
-const DrawApi kApi{kDrawAbi, RenderReplay, LineCharts, Heatmap, ScatterPlot};
+std::string MatrixImages(const std::string& path, const std::vector<plot::MatrixImage>& panels) {
+  return Guard([&] { plot::WriteMatrixImages(path, panels); });
+}
+
+std::string Bars(const std::string& path, const std::string& title, const std::string& y_label,
+                 const std::vector<std::string>& names, const std::vector<double>& mean, const std::vector<double>& se) {
+  return Guard([&] { plot::WriteBars(path, title, y_label, names, mean, se); });
+}
+
+const DrawApi kApi{kDrawAbi, RenderReplay, LineCharts, Heatmap, ScatterPlot, MatrixImages, Bars};
 
 }  // namespace
 }  // namespace goat::cli

@@ -234,4 +234,61 @@ void WriteScatter(const std::string& path, const Scatter& s, int width, int heig
   Write(path, img);
 }
 
+void WriteMatrixImages(const std::string& path, const std::vector<MatrixImage>& panels, int columns, int cell) {
+  if (panels.empty()) throw InputError("matrix images: no panels");
+  const int n = panels[0].n, side = n * cell, pad = 14, head = 26;
+  for (const auto& p : panels)
+    if (p.n != n || static_cast<int>(p.values.size()) != n * n) throw InputError("matrix images: panels differ in size");
+  const int cols = std::min<int>(columns, static_cast<int>(panels.size()));
+  const int rows = (static_cast<int>(panels.size()) + cols - 1) / cols;
+  cv::Mat img(rows * (side + head + pad) + pad, cols * (side + pad) + pad, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t k = 0; k < panels.size(); ++k) {
+    const int x0 = pad + static_cast<int>(k % cols) * (side + pad), y0 = static_cast<int>(k / cols) * (side + head + pad) + head;
+    Text(img, panels[k].title, {x0, y0 - 8}, 0.45, {0, 0, 0});
+    double hi = 0;
+    for (double v : panels[k].values) hi = std::max(hi, v);
+    for (int a = 0; a < n; ++a)
+      for (int b = 0; b < n; ++b) {
+        const double t = hi > 0 ? std::sqrt(panels[k].values[static_cast<size_t>(a) * n + b] / hi) : 0.0;  // sqrt: faint mass stays visible
+        const cv::Scalar c(255 - 215 * t, 255 - 150 * t, 255 - 40 * t);  // white → dark blue (BGR)
+        cv::rectangle(img, {x0 + b * cell, y0 + a * cell}, {x0 + (b + 1) * cell - 1, y0 + (a + 1) * cell - 1}, c, cv::FILLED);
+      }
+    cv::rectangle(img, {x0 - 1, y0 - 1}, {x0 + side, y0 + side}, cv::Scalar(160, 160, 160), 1);
+  }
+  Write(path, img);
+}
+
+void WriteBars(const std::string& path, const std::string& title, const std::string& y_label,
+               const std::vector<std::string>& names, const std::vector<double>& mean, const std::vector<double>& se) {
+  if (names.empty() || names.size() != mean.size() || names.size() != se.size()) throw InputError("bars: sizes differ");
+  const int bw = 64, gap = 22, left = 64, top = 44, h = 300, bottom = 60;
+  const int W = left + static_cast<int>(names.size()) * (bw + gap) + gap, H = top + h + bottom;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  Text(img, title, {8, 24}, 0.55, {0, 0, 0});
+  double hi = 0;
+  for (size_t i = 0; i < mean.size(); ++i) hi = std::max(hi, mean[i] + se[i]);
+  hi = hi > 0 ? hi * 1.1 : 1.0;
+  const Ticks t = NiceTicks(0, hi, 5);
+  auto y = [&](double v) { return top + h - static_cast<int>(v / hi * h); };
+  for (size_t k = 0; k < t.values.size(); ++k) {
+    cv::line(img, {left, y(t.values[k])}, {W - gap / 2, y(t.values[k])}, cv::Scalar(230, 230, 230), 1);
+    Text(img, t.labels[k], {8, y(t.values[k]) + 4}, 0.38, {80, 80, 80});
+  }
+  Text(img, y_label, {left, top - 8}, 0.4, {60, 60, 60});
+  for (size_t i = 0; i < names.size(); ++i) {
+    const int x = left + gap + static_cast<int>(i) * (bw + gap);
+    cv::rectangle(img, {x, y(mean[i])}, {x + bw, y(0)}, cv::Scalar(200, 140, 60), cv::FILLED);
+    const int cx = x + bw / 2;
+    cv::line(img, {cx, y(mean[i] - se[i])}, {cx, y(mean[i] + se[i])}, cv::Scalar(0, 0, 0), 1);
+    cv::line(img, {cx - 6, y(mean[i] + se[i])}, {cx + 6, y(mean[i] + se[i])}, cv::Scalar(0, 0, 0), 1);
+    cv::line(img, {cx - 6, y(mean[i] - se[i])}, {cx + 6, y(mean[i] - se[i])}, cv::Scalar(0, 0, 0), 1);
+    char b[32];
+    std::snprintf(b, sizeof b, "%.3f", mean[i]);
+    Text(img, b, {x + 4, y(mean[i] + se[i]) - 6}, 0.38, {0, 0, 0});
+    Text(img, names[i], {x, top + h + 20}, 0.42, {0, 0, 0});
+  }
+  cv::line(img, {left, y(0)}, {W - gap / 2, y(0)}, cv::Scalar(0, 0, 0), 1);
+  Write(path, img);
+}
+
 }  // namespace goat::plot

@@ -47,4 +47,17 @@ struct Scatter {
 };
 void WriteScatter(const std::string& path, const Scatter& s, int width = 620, int height = 560);
 
+// Square matrices as images (white → dark), one panel per matrix, in a grid of `columns`.
+struct MatrixImage {
+  std::string title;
+  int n = 0;
+  std::vector<double> values;  // n×n row-major
+};
+void WriteMatrixImages(const std::string& path, const std::vector<MatrixImage>& panels, int columns = 4,
+                       int cell = 3);
+
+// Bars with ± error whiskers.
+void WriteBars(const std::string& path, const std::string& title, const std::string& y_label,
+               const std::vector<std::string>& names, const std::vector<double>& mean, const std::vector<double>& se);
+
 }  // namespace goat::plot

@@ -63,7 +63,7 @@ add_test(NAME cli_serve_contract
 set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
 
 goat_add_test(training_unit_tests
-  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc training/population_test.cc training/vae_test.cc training/latent_test.cc
+  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc training/population_test.cc training/vae_test.cc training/latent_test.cc training/cmg_methods_test.cc
           support/data.cc
   DEPS goat_training nlohmann_json::nlohmann_json ZLIB::ZLIB
   LABELS unit)
@@ -86,6 +86,9 @@ if(NOT GOAT_SANITIZE)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/reproduce_cli_test.sh $<TARGET_FILE:goat_cli>)
   set_tests_properties(cli_reproduce_contract PROPERTIES TIMEOUT 1200 LABELS "unit;cli")
 endif()
+add_test(NAME cli_cmg_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmg_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_cmg_contract PROPERTIES TIMEOUT 600 LABELS "unit;cli")
 add_test(NAME cli_pop_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pop_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_pop_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")

@@ -15,6 +15,7 @@ goat_add_library(goat_training
     vae.cc
     latent.cc
     pipeline.cc
+    cmg_methods.cc
     cmg.cc
     human_data.cc
     bc.cc
