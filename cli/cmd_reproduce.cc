@@ -169,12 +169,12 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
 
 struct CmgArgs {
   std::string game = "cmg_s_suboptimal";
-  int seeds = 4;
+  training::CmgReproduceOptions o;
   std::string out;
 };
 
 int RunReproduceCmg(const CmgArgs& a) {
-  const json r = training::ReproduceCmg(a.game, a.seeds, [](const std::string& s) { std::fputs(s.c_str(), stderr); });
+  const json r = training::ReproduceCmg(a.game, a.o, [](const std::string& s) { std::fputs(s.c_str(), stderr); });
   fs::create_directories(a.out);
   json results = r;
   results.erase("heatmaps");
@@ -193,7 +193,7 @@ int RunReproduceCmg(const CmgArgs& a) {
   }
   cli::WriteMatrixImages((fs::path(a.out) / "heatmaps.png").string(), panels);
   cli::WriteBars((fs::path(a.out) / "expected_reward.png").string(),
-            "expected reward with a uniform partner block (" + a.game + ", " + std::to_string(a.seeds) + " seeds)",
+            "expected reward with a uniform partner block (" + a.game + ", " + std::to_string(a.o.seeds) + " seeds)",
             "mean +/- s.e.", names, mean, se);
   std::printf("%s\n", results.dump().c_str());
   return 0;
@@ -223,7 +223,11 @@ Runner RegisterReproduce(CLI::App& app) {
              "and as released) and MiniMax over --seeds seeds; writes results.json, heatmaps.json, heatmaps.png and "
              "expected_reward.png under --out");
   cm->add_option("--game", c->game, "matrix game (data/cmg/payoff_matrices.json)")->capture_default_str();
-  cm->add_option("--seeds", c->seeds, "seeds per method")->capture_default_str()->check(CLI::Range(1, 100));
+  cm->add_option("--seeds", c->o.seeds, "seeds per method")->capture_default_str()->check(CLI::Range(1, 100));
+  cm->add_option("--comedi-members", c->o.comedi_members, "CoMeDi members beside its BR (the VAE's data)")
+      ->capture_default_str()->check(CLI::Range(1, 64));
+  cm->add_option("--comedi-alpha", c->o.comedi_alpha, "CoMeDi's cross-play penalty weight")->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
   cm->add_option("--out", c->out, "output directory")->required();
   return [a, oc, c, cm] {
     if (cm->parsed()) return RunReproduceCmg(*c);

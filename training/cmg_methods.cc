@@ -538,7 +538,9 @@ CmgScores ScoreHeatmap(const cmg::MatrixGame& game, const Dist& h) {
 
 // ---- goat reproduce cmg ----------------------------------------------------------------------------------
 
-json ReproduceCmg(const std::string& game_name, int seeds, const std::function<void(const std::string&)>& log) {
+json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& ro,
+                  const std::function<void(const std::string&)>& log) {
+  const int seeds = ro.seeds;
   const cmg::MatrixGame game = cmg::MatrixGame::Named(game_name);
   if (!game.block_diagonal()) throw InputError(game_name + ": the scores need a block-diagonal game");
   const int n = game.num_actions();
@@ -555,7 +557,8 @@ json ReproduceCmg(const std::string& game_name, int seeds, const std::function<v
     for (int s = 0; s < seeds; ++s) {
       CmgPoolOptions po;
       po.method = m;
-      po.members = m == "comedi" ? 7 : 8;
+      po.members = m == "comedi" ? ro.comedi_members : 8;
+      if (m == "comedi") po.alpha = ro.comedi_alpha;
       po.seed = static_cast<uint64_t>(s);
       const CmgPool pool = TrainCmgPool(game, po);
       const Dist h = PoolHeatmap(pool.end, n);
@@ -643,6 +646,7 @@ json ReproduceCmg(const std::string& game_name, int seeds, const std::function<v
                   {"br_vs_blocks", bl}};
   }
   return {{"game", game_name},        {"n", n},         {"block_rewards", game.block_rewards()},
+          {"options", {{"seeds", seeds}, {"comedi_members", ro.comedi_members}, {"comedi_alpha", ro.comedi_alpha}}},
           {"methods", methods},       {"vae_loss", vae_loss},
           {"heatmaps", heatmaps},     {"adversary_regret_seed0", regrets}};
 }

@@ -111,6 +111,12 @@ CmgScores ScoreHeatmap(const cmg::MatrixGame& game, const Dist& heatmap);
 
 // goat reproduce cmg: every method over `seeds` seeds; heat maps of seed 0; results.json content
 // (heat maps under "heatmaps", n×n row-major).
-nlohmann::json ReproduceCmg(const std::string& game_name, int seeds, const std::function<void(const std::string&)>& log);
+struct CmgReproduceOptions {
+  int seeds = 4;
+  int comedi_members = 7;     // beside its BR (the released pool of 8 includes the BR)
+  double comedi_alpha = 1.0;
+};
+nlohmann::json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& o,
+                            const std::function<void(const std::string&)>& log);
 
 }  // namespace goat::training
