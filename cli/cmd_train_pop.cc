@@ -100,8 +100,9 @@ void RegisterTrainPop(CLI::App& train, std::function<int()>& runner) {
   p->add_option("--method", a->request.method, "sp (independent self-play seeds) or mep (maximum-entropy population)")
       ->capture_default_str()->check(CLI::IsMember({"sp", "mep"}));
   p->add_option("--layout", a->request.layout, "layout (bundled name)");
-  p->add_option("--preset", a->request.preset, "population preset (fast_sp, paper_sp, smoke_sp) or JSON file")
-      ->capture_default_str();
+  p->add_option("--preset", a->request.preset,
+                 "population preset (sp: fast_sp, paper_sp, smoke_sp; mep: fast_mep, paper_mep, smoke_mep) or JSON file; "
+                 "default fast_sp / fast_mep");
   p->add_option("--members", a->request.members, "sp: seeds; mep: members N")->capture_default_str()
       ->check(CLI::Range(1, 64));
   p->add_option("--held-out", a->request.held_out,

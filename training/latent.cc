@@ -26,6 +26,8 @@ GammaTrainer::GammaTrainer(const TrainConfig& config, const std::string& layout,
                            std::shared_ptr<LatentDecoder> decoder, const std::string& algorithm)
     : MappoTrainer(config, layout, seed, algorithm, kCriticPlanes + (config.policy_id_planes ? 2 : 0)) {
   if (!decoder) throw InputError(algorithm + ": no decoder");
+  if (config.placement_bonus != 0)
+    throw InputError(algorithm + ": placement_bonus must be 0 (the regret is the game's shaped return)");
   partner_ = std::make_shared<LatentPartner>(std::move(decoder), "vae");
 }
 

@@ -42,6 +42,9 @@ json CooperatorInfo(const CooperatorSpec& s) {
     if (v.old_dynamics != cfg.old_dynamics)
       throw InputError("--vae " + s.vae + " models " + (v.old_dynamics ? "old" : "new") +
                        " dynamics, the preset trains with " + (cfg.old_dynamics ? "old" : "new"));
+    if (cfg.placement_bonus != 0)
+      throw InputError(s.preset + ": placement_bonus must be 0 for " + s.method +
+                       " (the regret and the cooperator's return are the game's shaped reward)");
     layout = v.layout;
     r["vae"] = fs::absolute(s.vae).string();
     r["kappa"] = s.kappa;
@@ -165,6 +168,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
   p.kappa = layout == "counter_circuit_o_1order" ? 32 : 46;  // GOAT's choices (§2.4.3)
   if (preset == "smoke") {
     p.pop_preset = "smoke_sp";
+    p.mep_preset = "smoke_mep";
     p.coop_preset = "smoke";
     p.vae_preset = "vae_smoke";
     p.sp_members = 2;
@@ -177,6 +181,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     p.kappa = 1e9;  // the smoke VAE is barely trained: any epoch
   } else if (preset == "fast") {
     p.pop_preset = "fast_sp";
+    p.mep_preset = "fast_mep";
     p.coop_preset = "fast";
     p.vae_preset = "vae_fast";
     p.sp_members = 4;
@@ -189,6 +194,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     p.gate_steps = 2000000;
   } else if (preset == "paper") {
     p.pop_preset = "paper_sp";
+    p.mep_preset = "paper_mep";
     p.coop_preset = "paper";
     p.vae_preset = "vae_paper";
     p.sp_members = 10;
@@ -209,7 +215,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 json PlanJson(const PipelinePlan& p) {
-  return {{"layout", p.layout},         {"preset", p.preset},           {"pop_preset", p.pop_preset},
+  return {{"layout", p.layout},         {"preset", p.preset},           {"pop_preset", p.pop_preset}, {"mep_preset", p.mep_preset},
           {"coop_preset", p.coop_preset}, {"vae_preset", p.vae_preset}, {"sp_members", p.sp_members},
           {"sp_held_out", p.sp_held_out}, {"mep_members", p.mep_members}, {"seeds", p.seeds},
           {"minimax_seeds", p.minimax_seeds}, {"kappa", p.kappa},       {"eval_episodes", p.eval_episodes},
@@ -294,7 +300,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     PopulationRequest r;
     r.method = method;
     r.layout = plan.layout;
-    r.preset = plan.pop_preset;
+    r.preset = method == "mep" ? plan.mep_preset : plan.pop_preset;
     r.members = members;
     r.held_out = held_out;
     r.seed = method == "sp" ? 1 : 101;

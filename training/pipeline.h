@@ -61,7 +61,7 @@ CooperatorResult TrainCooperator(const std::filesystem::path& dir, const Coopera
 
 struct PipelinePlan {
   std::string layout, preset;  // preset: smoke, fast or paper
-  std::string pop_preset, coop_preset, vae_preset;
+  std::string pop_preset, mep_preset, coop_preset, vae_preset;
   int sp_members = 4, sp_held_out = 1, mep_members = 4;
   int seeds = 3, minimax_seeds = 1;
   double kappa = 46;

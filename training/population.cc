@@ -329,6 +329,7 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     if (r.held_out >= r.members)
       throw InputError("--held-out must leave at least one member in the pool");
     if (r.method == "mep" && r.held_out != 0) throw InputError("--held-out: MEP members are all pool members (0)");
+    if (r.preset.empty()) r.preset = r.method == "mep" ? "fast_mep" : "fast_sp";
     cfg = LoadTrainConfig(r.preset);
     if (!r.matmul.empty()) cfg.matmul = r.matmul;
     if (cfg.recurrent) throw InputError(r.preset + ": population members are feed-forward (a *_sp preset)");
@@ -346,6 +347,7 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     o.tty = tty;
     o.log = log;
     o.eval_partners = {{"self", nullptr}};
+    o.checkpoint_first = r.method == "mep" ? r.members : 1;  // each member's first update
     Drive(run, trainer, o);
   };
   Population pop;

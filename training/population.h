@@ -136,7 +136,7 @@ std::vector<CurvePoint> RunCurve(const std::filesystem::path& run, int member = 
 struct PopulationRequest {
   std::string method = "sp";      // sp (independent self-play seeds; FCP's pool) or mep
   std::string layout;
-  std::string preset = "fast_sp";  // preset name or JSON file (population presets: *_sp)
+  std::string preset;              // preset name or JSON file; empty: fast_sp (sp), fast_mep (mep)
   int members = 4;                 // sp: seeds seed .. seed+members-1; mep: N
   int held_out = -1;               // sp: the last seeds, kept out of the pool for evaluation
                                    // (−1: 1 for sp, 0 for mep)

@@ -128,7 +128,9 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     }
     const bool eval = !o.eval_partners.empty() && cfg.eval_episodes > 0 &&
                       (trainer.iteration() % cfg.eval_interval == 0 || trainer.iteration() == total_iters);
-    if (trainer.iteration() % cfg.checkpoint_interval == 0 || trainer.iteration() == stop || eval) save();
+    if (trainer.iteration() % cfg.checkpoint_interval == 0 || trainer.iteration() == stop || eval ||
+        trainer.iteration() <= o.checkpoint_first)
+      save();
     if (eval) {
       const nlohmann::json ej = EvaluateTrainer(trainer, o.eval_partners, &eval_pool);
       metrics << ej.dump() << "\n";

@@ -57,6 +57,9 @@ struct DriveOptions {
   std::vector<EvalPartner> eval_partners;  // none: no evaluation
   std::function<void(const std::string&)> log;  // progress lines (e.g. to stderr); may be empty
   bool tty = false;                             // progress rewritten in place
+  // Also checkpoint after each of the first this-many iterations (population members: their
+  // "init" checkpoint is then the policy after its first update, §2.2.1).
+  int checkpoint_first = 0;
 };
 
 struct DriveResult {

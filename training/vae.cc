@@ -543,9 +543,15 @@ void CreateVae(const fs::path& dir, const Population& population, const Populati
     for (const auto* m : test_population->WithRole("held_out")) held_members.push_back(m);
   }
   if (training.empty()) throw InputError(population.dir.string() + ": no pool members to learn from");
-  // The members' checkpoints say which dynamics they were trained with.
-  const auto first = agents::LoadCheckpoint(population.AgentDir(*population.WithRole("pool")[0]));
-  const bool old = first->config().old_dynamics;
+  // The members' checkpoints say which dynamics they were trained with; all must agree.
+  const bool old = agents::LoadCheckpoint(population.AgentDir(*population.WithRole("pool")[0]))->config().old_dynamics;
+  auto check = [&](const Population& p) {
+    for (const PopulationMember& m : p.members)
+      if (agents::LoadCheckpoint(p.AgentDir(m))->config().old_dynamics != old)
+        throw InputError(p.AgentDir(m) + ": trained with other cooking dynamics than the population's first member");
+  };
+  check(population);
+  if (test_population) check(*test_population);
   const ov::Layout layout = ov::Layout::Load(population.layout, ov::LayoutOptions{old});
   ThreadPool pool(std::max(1, c.threads));
   if (log)
