@@ -31,6 +31,12 @@ for m in p["members"]:
     assert not os.path.exists(os.path.join(d, m["agent"], "trainer.safetensors")), m
 out = json.load(open(sys.argv[2]))
 assert out["pool"] == 3 and out["held_out"] == 3, out
+# init is the policy after its first update (checkpointed even off the interval), when its logged
+# return is the closest to 0.
+init = {m["name"]: m for m in p["members"] if m["stage"] == "init"}
+for m in init.values():
+    if m["logged_return"] == 0:
+        assert m["env_steps"] == 40, m
 PY
 "$goat" eval --layout cramped_room --agents "$work/sp/members/sp3_final" "$work/sp/members/sp4_final" --episodes 2 \
   --horizon 20 --json > "$work/eval.json" 2> "$work/eval.err" || fail "eval of members: $(cat "$work/eval.err")"
@@ -87,6 +93,9 @@ import json, sys
 d = sys.argv[1]
 p = json.load(open(d + "/population.json"))
 assert p["method"] == "mep" and len(p["members"]) == 6 and all(m["role"] == "pool" for m in p["members"]), p
+for m in p["members"]:
+    if m["stage"] == "init" and m["logged_return"] == 0:
+        assert m["env_steps"] == 40, m  # each member's first update is checkpointed
 lines = [json.loads(l) for l in open(d + "/runs/mep/metrics.jsonl") if '"member"' in l]
 assert [l["member"] for l in lines[:4]] == [0, 1, 0, 1], lines[:4]
 assert all(l["mep_bonus"] > 0 for l in lines), lines
