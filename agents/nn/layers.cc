@@ -354,16 +354,10 @@ GRU::GRU(int in, int hidden) : in_(in), h_(hidden) {
 }
 
 void GRU::InitOrthogonal(Rng& rng) {
-  // Each stacked gate matrix gets its own orthogonal block.
-  for (Parameter* p : {w_ih_, w_hh_}) {
-    const int cols = p->value.dim(1);
-    for (int g = 0; g < 3; ++g) {
-      Tensor block({h_, cols});
-      nn::InitOrthogonal(block, 1.f, rng);
-      std::copy(block.data(), block.data() + block.size(),
-                p->value.data() + static_cast<int64_t>(g) * h_ * cols);
-    }
-  }
+  // Like torch.nn.init.orthogonal_ on weight_ih_l0 and weight_hh_l0 as the released MAPPO code
+  // does: each whole stacked [3·hidden, cols] matrix at once (its columns orthonormal), not each
+  // gate's block (which would start every gate √3 larger).
+  for (Parameter* p : {w_ih_, w_hh_}) nn::InitOrthogonal(p->value, 1.f, rng);
   b_ih_->value.SetZero();
   b_hh_->value.SetZero();
 }

@@ -131,7 +131,8 @@ class GRU : public Module {
   // dy [T, B, H] (may be empty) and dh_last [B, H] (may be null) → dx [T, B, in] (may be null),
   // dh0 [B, H] (may be null). Truncated BPTT: gradients stop at h0.
   void BackwardSequence(const Tensor& dy, const Tensor* dh_last, Tensor* dx, Tensor* dh0);
-  // Orthogonal (gain 1) on each of the stacked gate matrices, zero biases.
+  // Orthogonal (gain 1) on each whole stacked [3·hidden, cols] weight (as torch.nn.init.orthogonal_
+  // on weight_ih_l0 / weight_hh_l0), zero biases.
   void InitOrthogonal(Rng& rng);
 
  private:

@@ -5,6 +5,10 @@
 // change that alters any number of these runs must say so and record new digests on purpose:
 //   GOAT_WRITE_DIGESTS=1 GOAT_GEMM=<kernel> build/tests/training_unit_tests --gtest_filter='Digest*'
 // (the sanitizer build's digests were recorded the same way from that trainer's sanitizer build).
+// Changes recorded on purpose since: the GRU's orthogonal initialisation now covers each whole
+// stacked [3H, cols] matrix as the released code's torch.nn.init.orthogonal_ does (it was one
+// block per gate): the recurrent cases (sp_rnn, bcrl_rnn_partner_rnn) changed, the feed-forward
+// ones did not.
 #include <gtest/gtest.h>
 
 #include <cstdint>
