@@ -13,7 +13,7 @@ goat_add_executable(goat_cli
     cmd_bench_server.cc
     cmd_train.cc
     cmd_train_pop.cc
-    cmd_train_latent.cc
+    cmd_train_coop.cc
     cmd_vae.cc
     cmd_reproduce.cc
     cmd_human.cc
