@@ -1,3 +1,4 @@
+#include <map>
 #include "server/core/config.h"
 
 #include <cstdlib>
@@ -48,6 +49,15 @@ std::string FindStaticDir(const std::string& configured) {
   return "web_static";
 }
 
+// Readable names of the training methods for the lobby ("goat" → "GOAT").
+std::string MethodLabel(const std::string& method) {
+  static const std::map<std::string, std::string> kLabels = {
+      {"goat", "GOAT"},   {"gamma", "MEP+GAMMA"}, {"mep", "MEP"},         {"fcp", "FCP"},
+      {"comedi", "CoMeDi"}, {"bcrl", "BC+RL"},    {"minimax", "MiniMax"}, {"sp", "Self-play"}};
+  auto it = kLabels.find(method);
+  return it != kLabels.end() ? it->second : method;
+}
+
 ServerConfig DefaultServerConfig() {
   ServerConfig c;
   c.layouts = {{"counter_circuit_o_1order", true},
@@ -71,7 +81,7 @@ ServerConfig DefaultServerConfig() {
           const std::string l = layout.path().filename().string();
           const std::string a = algo.path().filename().string();
           const std::string s = seed.path().filename().string();
-          found.push_back({a + ":" + l + ":" + s, a + " (" + s + ")", {l}});
+          found.push_back({a + ":" + l + ":" + s, MethodLabel(a) + " (seed " + s.substr(4) + ")", {l}});
         }
       }
     }
