@@ -228,6 +228,8 @@ Runner RegisterReproduce(CLI::App& app) {
       ->capture_default_str()->check(CLI::Range(1, 64));
   cm->add_option("--comedi-alpha", c->o.comedi_alpha, "CoMeDi's cross-play penalty weight")->capture_default_str()
       ->check(CLI::Range(0.0, 100.0));
+  cm->add_flag("--comedi-joint-gradient", c->o.comedi_joint_gradient,
+               "CoMeDi's penalty also moves the partner it names (one summed loss), not only the member itself");
   cm->add_option("--out", c->out, "output directory")->required();
   return [a, oc, c, cm] {
     if (cm->parsed()) return RunReproduceCmg(*c);

@@ -184,8 +184,12 @@ CmgPool TrainCmgPool(const cmg::MatrixGame& game, const CmgPoolOptions& o) {
       for (size_t i = 0; i < bar.size(); ++i) L[i] = -std::log(std::max(bar[i], 1e-300)) - 1.0;
     }
     for (int i = 1; i < K; ++i) {
-      gp[i] = G.Pq(q[i]);
-      gq[i] = G.PTp(p[i]);
+      gp[i].assign(n, 0.0);
+      gq[i].assign(n, 0.0);
+    }
+    for (int i = 1; i < K; ++i) {
+      Axpy(gp[i], 1.0, G.Pq(q[i]));
+      Axpy(gq[i], 1.0, G.PTp(p[i]));
       if (!L.empty()) {
         for (int a = 0; a < n; ++a)
           for (int b = 0; b < n; ++b) {
@@ -209,6 +213,10 @@ CmgPool TrainCmgPool(const cmg::MatrixGame& game, const CmgPoolOptions& o) {
         }
         Axpy(gp[i], -o.alpha, G.Pq(q[best]));
         Axpy(gq[i], -o.alpha, G.PTp(p[best]));
+        if (o.comedi_joint_gradient) {
+          Axpy(gp[best], -o.alpha, G.Pq(q[i]));
+          Axpy(gq[best], -o.alpha, G.PTp(p[i]));
+        }
       }
     }
     // The BR: its own self-play plus cross-play with every member in both roles.
@@ -558,7 +566,10 @@ json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& ro,
       CmgPoolOptions po;
       po.method = m;
       po.members = m == "comedi" ? ro.comedi_members : 8;
-      if (m == "comedi") po.alpha = ro.comedi_alpha;
+      if (m == "comedi") {
+        po.alpha = ro.comedi_alpha;
+        po.comedi_joint_gradient = ro.comedi_joint_gradient;
+      }
       po.seed = static_cast<uint64_t>(s);
       const CmgPool pool = TrainCmgPool(game, po);
       const Dist h = PoolHeatmap(pool.end, n);
@@ -646,7 +657,8 @@ json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& ro,
                   {"br_vs_blocks", bl}};
   }
   return {{"game", game_name},        {"n", n},         {"block_rewards", game.block_rewards()},
-          {"options", {{"seeds", seeds}, {"comedi_members", ro.comedi_members}, {"comedi_alpha", ro.comedi_alpha}}},
+          {"options", {{"seeds", seeds}, {"comedi_members", ro.comedi_members}, {"comedi_alpha", ro.comedi_alpha},
+                       {"comedi_joint_gradient", ro.comedi_joint_gradient}}},
           {"methods", methods},       {"vae_loss", vae_loss},
           {"heatmaps", heatmaps},     {"adversary_regret_seed0", regrets}};
 }

@@ -34,6 +34,9 @@ struct CmgPoolOptions {
   int steps = 200;
   double lr = 0.05, alpha = 1.0, init_std = 0.01;
   uint64_t seed = 0;
+  // CoMeDi: the penalty's gradient also reaches the partner j* (one summed loss differentiated
+  // as a whole) instead of only member i's own parameters.
+  bool comedi_joint_gradient = false;
 };
 
 struct CmgPool {
@@ -115,6 +118,7 @@ struct CmgReproduceOptions {
   int seeds = 4;
   int comedi_members = 7;     // beside its BR (the released pool of 8 includes the BR)
   double comedi_alpha = 1.0;
+  bool comedi_joint_gradient = false;
 };
 nlohmann::json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& o,
                             const std::function<void(const std::string&)>& log);
