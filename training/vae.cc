@@ -620,6 +620,9 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
                            static_cast<float>(c.weight_decay)};
   nn::Adam enc_opt(enc, ao), dec_opt(dec, ao);
   ThreadPool pool(std::max(1, c.threads));
+  // The second thread's copy of the model (data-parallel minibatches).
+  std::unique_ptr<VaeModel> replica;
+  if (pool.num_threads() > 1) replica = std::make_unique<VaeModel>(c, layout.width(), layout.height());
 
   // Selection so far: κ → {epoch, ll, kl}; plus best accuracy.
   json selection = {{"kappa", json::object()}, {"best_accuracy", nullptr}};
@@ -673,15 +676,45 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
     for (int& x : offsets) x = static_cast<int>(rng.Below(static_cast<uint32_t>(max_off + 1)));
     double loss = 0, ll = 0, kl = 0, acc = 0;
     int batches = 0;
-    nn::Tensor obs;
-    std::vector<int> actions;
+    nn::Tensor obs[2];
+    std::vector<int> actions[2];
     for (size_t i = 0; i < order.size(); i += c.batch) {
       const size_t n = std::min<size_t>(c.batch, order.size() - i);
-      std::vector<const VaeEpisode*> part(order.begin() + i, order.begin() + i + n);
-      std::vector<int> off(offsets.begin() + i, offsets.begin() + i + n);
-      Assemble(layout, data.horizon, part, off, c.chunk, &pool, obs, actions);
+      // Two threads: each half of the minibatch's episodes on its own copy of the model; the
+      // gradients are averaged with the halves' weights.
+      const size_t shards = replica && n > 1 ? 2 : 1;
+      const size_t half = shards == 2 ? (n + 1) / 2 : n;
+      for (size_t h = 0; h < shards; ++h) {
+        const size_t a0 = i + h * half, a1 = h == 0 ? i + half : i + n;
+        std::vector<const VaeEpisode*> part(order.begin() + a0, order.begin() + a1);
+        std::vector<int> off(offsets.begin() + a0, offsets.begin() + a1);
+        Assemble(layout, data.horizon, part, off, c.chunk, &pool, obs[h], actions[h]);
+      }
       model->ZeroGrad();
-      const VaeBatchStats b = VaeForwardBackward(*model, obs, actions, c.chunk, beta, true, rng);
+      VaeBatchStats b;
+      if (shards == 1) {
+        b = VaeForwardBackward(*model, obs[0], actions[0], c.chunk, beta, true, rng);
+      } else {
+        replica->LoadState(model->State());
+        replica->ZeroGrad();
+        Rng rs[2] = {rng.Fork(2 * i), rng.Fork(2 * i + 1)};
+        VaeBatchStats bs[2];
+        pool.ParallelFor(2, [&](int h) {
+          bs[h] = VaeForwardBackward(h == 0 ? *model : *replica, obs[h], actions[h], c.chunk, beta, true, rs[h]);
+        });
+        const double w0 = static_cast<double>(half) / n, w1 = 1.0 - w0;
+        auto mp = model->Parameters(), rp = replica->Parameters();
+        for (size_t k = 0; k < mp.size(); ++k) {
+          float* g = mp[k].second->grad.data();
+          const float* r = rp[k].second->grad.data();
+          for (int64_t j = 0; j < mp[k].second->grad.size(); ++j)
+            g[j] = static_cast<float>(w0 * g[j] + w1 * r[j]);
+        }
+        b.loss = w0 * bs[0].loss + w1 * bs[1].loss;
+        b.ll = w0 * bs[0].ll + w1 * bs[1].ll;
+        b.kl = w0 * bs[0].kl + w1 * bs[1].kl;
+        b.accuracy = w0 * bs[0].accuracy + w1 * bs[1].accuracy;
+      }
       enc_opt.Step();
       dec_opt.Step();
       loss += b.loss;

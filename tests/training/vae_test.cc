@@ -106,6 +106,52 @@ TEST(Vae, GradientsMatchFiniteDifferences) {
   EXPECT_GE(checked, 20);
 }
 
+TEST(Vae, HalfBatchGradientsAverageToTheFullBatchGradient) {
+  // TrainVae splits a minibatch over two threads and averages the halves' gradients with their
+  // shares of the sequences; that equals the full batch's gradient (z = μ, so no sampling noise).
+  const VaeConfig c = Tiny();
+  const ov::Layout L = ov::Layout::Load("cramped_room");
+  VaeModel m(c, L.width(), L.height());
+  Rng init(4);
+  m.Init(init);
+  const int steps = 4, B = 6;
+  nn::Tensor obs({steps * B, L.width(), L.height(), 26});
+  Rng r(9);
+  for (int64_t i = 0; i < obs.size(); ++i) obs.data()[i] = r.Below(3) == 0 ? 1.f : 0.f;
+  std::vector<int> actions(steps * B);
+  for (int& a : actions) a = static_cast<int>(r.Below(6));
+  auto grads = [&](const nn::Tensor& o, const std::vector<int>& a) {
+    m.ZeroGrad();
+    Rng unused(0);
+    // train = false returns before the backward pass; use the training path with a zero σ so z = μ.
+    m.log_sigma().value.Fill(-30.f);
+    m.log_sigma().Touch();
+    VaeForwardBackward(m, o, a, steps, 0.3, true, unused);
+    std::vector<std::vector<float>> out;
+    for (auto& [name, p] : m.Parameters())
+      if (name != "log_sigma") out.emplace_back(p->grad.data(), p->grad.data() + p->grad.size());
+    return out;
+  };
+  const auto full = grads(obs, actions);
+  // Halves by sequence columns b < 4 and b ≥ 4 (time-major rows t·B + b).
+  auto half = [&](int b0, int b1) {
+    const int hb = b1 - b0;
+    nn::Tensor o({steps * hb, L.width(), L.height(), 26});
+    std::vector<int> a(steps * hb);
+    const int64_t row = static_cast<int64_t>(L.width()) * L.height() * 26;
+    for (int t = 0; t < steps; ++t)
+      for (int b = b0; b < b1; ++b) {
+        std::copy_n(obs.data() + (t * B + b) * row, row, o.data() + (t * hb + (b - b0)) * row);
+        a[t * hb + (b - b0)] = actions[t * B + b];
+      }
+    return grads(o, a);
+  };
+  const auto g0 = half(0, 4), g1 = half(4, 6);
+  for (size_t k = 0; k < full.size(); ++k)
+    for (size_t j = 0; j < full[k].size(); ++j)
+      ASSERT_NEAR(full[k][j], 4.0 / 6 * g0[k][j] + 2.0 / 6 * g1[k][j], 1e-4 + 1e-3 * std::fabs(full[k][j])) << k << " " << j;
+}
+
 TEST(Vae, KlAndLikelihoodOfAKnownPosterior) {
   // With μ = 0 (zero encoder head) and log σ = log 2 in every dimension: KL per sequence =
   // Σ_d ½(σ² − 1 − 2 log σ) = z_dim · ½(4 − 1 − 2 log 2); a zero decoder head gives uniform
