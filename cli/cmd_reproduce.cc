@@ -32,6 +32,8 @@ struct ReproduceArgs {
   std::string matmul;
   int seeds = 0;
   std::vector<std::string> methods;
+  double gate = -1;       // <0: the preset's
+  int64_t gate_steps = -1;
 };
 
 std::string Pm(const json& j) {
@@ -154,6 +156,8 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   plan.threads = a.threads;
   plan.matmul = a.matmul;
   if (a.seeds > 0) plan.seeds = a.seeds;
+  if (a.gate >= 0) plan.gate = a.gate;
+  if (a.gate_steps >= 0) plan.gate_steps = a.gate_steps;
   if (!a.methods.empty()) plan.methods = a.methods;
   for (const std::string& m : plan.methods)
     if (m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax")
@@ -217,6 +221,12 @@ Runner RegisterReproduce(CLI::App& app) {
       ->check(CLI::IsMember({"fp32", "bf16"}));
   oc->add_option("--seeds", a->seeds, "cooperator seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
   oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep gamma goat minimax)")->delimiter(',');
+  oc->add_option("--gate", a->gate,
+                 "self-play return the SP and MEP finals must reach before cooperators train (default: the preset's; "
+                 "0: none)")->check(CLI::Range(0.0, 1e6));
+  oc->add_option("--gate-steps", a->gate_steps,
+                 "steps per member the populations train on to, once, when the gate fails (default: the preset's; 0: "
+                 "no retry)")->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
   auto c = std::make_shared<CmgArgs>();
   CLI::App* cm = sub->add_subcommand(
       "cmg", "The Cooperative Matrix Game (algorithms 3.1): SP, MEP, TrajeDi, CoMeDi, the CMG VAE, GAMMA, GOAT (corrected "

@@ -315,6 +315,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     ThreadPool pool(2);
     json per = json::object();
     json out = json::object();
+    int64_t extended = 0;
     for (int attempt = 0; attempt < 2; ++attempt) {
       const double sp = FinalsSelfPlay(LoadPopulation(sp_dir), 8, &pool, per);
       const double mep = FinalsSelfPlay(LoadPopulation(mep_dir), 8, &pool, per);
@@ -331,8 +332,9 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
       for (const fs::path& p : {sp_dir, mep_dir}) ExtendPopulation(p, plan.gate_steps);
       population(sp_dir, "sp", plan.sp_members, plan.sp_held_out);
       population(mep_dir, "mep", plan.mep_members, 0);
-      out["extended_to"] = plan.gate_steps;
+      extended = plan.gate_steps;
     }
+    if (extended > 0) out["extended_to"] = extended;
     return out;
   });
   stage("vae", [&] {

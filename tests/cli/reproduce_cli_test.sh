@@ -44,6 +44,23 @@ assert "| goat | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
 for f in ["curves.png", "matrix.png"]:
     assert os.path.getsize(os.path.join(d, f)) > 1000, f
 PY
+# A gate the populations cannot pass: they train on once to the raised budget, the gate is
+# measured again and recorded as failed, and the pipeline goes on (here with one method).
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --gate 1000 --gate-steps 56000 --methods fcp \
+  --out "$work/gate" > /dev/null 2> "$work/gate.err" || fail "gated pipeline: $(tail -3 "$work/gate.err")"
+grep -q "quality gate failed: training the populations on to 56000" "$work/gate.err" || fail "no extension: $(grep gate "$work/gate.err")"
+python3 - "$work/gate" <<'PY' || fail "gated pipeline outputs"
+import json, sys
+d = sys.argv[1]
+g = json.load(open(d + "/stages/gate.json"))
+assert g["passed"] is False and g["attempt"] == 1 and g["extended_to"] == 56000, g
+for run in ["pops/sp/runs/sp1", "pops/sp/runs/sp2"]:
+    assert json.load(open("%s/%s/run.json" % (d, run)))["config"]["env_steps"] == 56000
+finals = [m for m in json.load(open(d + "/pops/sp/population.json"))["members"] if m["stage"] == "final"]
+assert all(m["env_steps"] > 50400 for m in finals), finals
+assert set(json.load(open(d + "/results.json"))["methods"]) == {"fcp"}
+assert "FAILED" in open(d + "/report.md").read()
+PY
 # Another layout into the same directory is refused.
 "$goat" reproduce overcooked --layout counter_circuit_o_1order --preset smoke --out "$out" > /dev/null 2>&1
 [[ $? == 2 ]] || fail "a pipeline for another layout was not refused"
