@@ -1,6 +1,7 @@
 #include "training/vae.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -607,6 +608,31 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
     return off;
   };
   const std::vector<int> val_off = fixed_offsets(val.size(), 8), test_off = fixed_offsets(test.size(), 9);
+  // The marginal-action baseline (§2.4 acceptance): the training episodes' action frequencies as a
+  // predictor of the validation chunks — LL per sequence and accuracy of the most frequent action.
+  json baseline;
+  {
+    std::array<double, 6> freq{};
+    double total = 0;
+    for (const VaeEpisode* e : train)
+      for (uint8_t a : e->actions) freq[a] += 1, total += 1;
+    int top = 0;
+    for (int a = 0; a < 6; ++a) {
+      freq[a] = (freq[a] + 1) / (total + 6);  // add-one so that no action has probability 0
+      if (freq[a] > freq[top]) top = a;
+    }
+    double ll = 0, hits = 0, steps = 0;
+    for (size_t i = 0; i < val.size(); ++i)
+      for (int t = val_off[i]; t < val_off[i] + c.chunk; ++t)
+        for (int seat = 0; seat < 2; ++seat) {
+          const int a = val[i]->actions[t * 2 + seat];
+          ll += std::log(freq[a]);
+          hits += a == top;
+          steps += 1;
+        }
+    baseline = {{"val_ll", val.empty() ? 0.0 : ll / (2.0 * val.size())}, {"val_accuracy", steps ? hits / steps : 0.0},
+                {"most_frequent_action", top}};
+  }
 
   auto model = std::make_shared<VaeModel>(c, layout.width(), layout.height());
   {
@@ -761,6 +787,8 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
       WriteAtomic(ckpts / "latest", name + "\n");
     }
   }
+  selection["marginal_baseline"] = baseline;
+  WriteAtomic(dir / "selection.json", selection.dump(2) + "\n");
   return selection;
 }
 
