@@ -111,6 +111,39 @@ void WriteReport(const fs::path& dir, const json& r) {
     mean.push_back(mrow);
     se.push_back(srow);
   }
+  // The VAE: the selected epoch against the marginal-action baseline.
+  if (fs::exists(dir / "vae" / "selection.json")) {
+    const json sel = json::parse(ReadAll((dir / "vae" / "selection.json").string()), nullptr, false);
+    const json plan = json::parse(ReadAll((dir / "pipeline.json").string()), nullptr, false);
+    if (!sel.is_discarded() && !plan.is_discarded()) {
+      // As LoadVae: the largest listed threshold not above the plan's.
+      const double want = plan.value("kappa", 46.0);
+      std::string key;
+      double best = -1;
+      for (auto it = sel["kappa"].begin(); it != sel["kappa"].end(); ++it) {
+        const double v = std::stod(it.key());
+        if (v <= want && v > best) best = v, key = it.key();
+      }
+      std::ostringstream k;
+      k << key;
+      const json e = key.empty() ? json() : sel["kappa"][key];
+      if (e.is_object()) {
+        char b[320];
+        std::snprintf(b, sizeof b, "\nVAE (kappa %s): epoch %d, validation LL %.1f per 100-step sequence, KL %.2f, "
+                                   "accuracy %.3f",
+                      k.str().c_str(), e["epoch"].get<int>(), e["val_ll"].get<double>(), e["val_kl"].get<double>(),
+                      e["val_accuracy"].get<double>());
+        md << b;
+        if (sel.contains("marginal_baseline")) {
+          std::snprintf(b, sizeof b, "; the marginal-action baseline: LL %.1f, accuracy %.3f",
+                        sel["marginal_baseline"]["val_ll"].get<double>(),
+                        sel["marginal_baseline"]["val_accuracy"].get<double>());
+          md << b;
+        }
+        md << ".\n";
+      }
+    }
+  }
   md << "\nQuality gate (self-play of the population finals): SP " << r["gate"]["sp_finals"].get<double>() << ", MEP "
      << r["gate"]["mep_finals"].get<double>() << " (gate " << r["gate"]["gate"].get<double>() << ": "
      << (r["gate"]["passed"].get<bool>() ? "passed" : "FAILED") << ").\n\n| stage | wall time (s) |\n|---|---|\n";

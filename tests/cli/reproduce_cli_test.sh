@@ -41,6 +41,7 @@ pop = json.load(open(d + "/pops/sp/population.json"))
 assert [m["role"] for m in pop["members"]].count("held_out") == 3, pop
 md = open(d + "/report.md").read()
 assert "| goat | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
+assert "VAE (kappa 100): epoch" in md and "marginal-action baseline" in md, md
 for f in ["curves.png", "matrix.png"]:
     assert os.path.getsize(os.path.join(d, f)) > 1000, f
 PY
