@@ -12,6 +12,7 @@
 #include "agents/nn/optim.h"
 #include "game/check.h"
 #include "game/rng.h"
+#include "training/latent.h"
 
 namespace goat::training {
 using nlohmann::json;
@@ -125,16 +126,6 @@ nn::Tensor Row(const std::vector<double>& v) {
   return t;
 }
 
-std::vector<double> Standardise(const std::vector<double>& x) {
-  double m = 0;
-  for (double v : x) m += v / x.size();
-  double var = 0;
-  for (double v : x) var += (v - m) * (v - m);
-  const double sd = x.size() > 1 ? std::sqrt(var / (x.size() - 1)) : 0.0;
-  std::vector<double> out(x.size());
-  for (size_t i = 0; i < x.size(); ++i) out[i] = (x[i] - m) / (sd + 1e-8);
-  return out;
-}
 
 }  // namespace
 
@@ -467,7 +458,7 @@ CmgLatentResult TrainCmgLatent(const cmg::MatrixGame& game, CmgVae& vae, const C
       std::vector<double> r(B);
       for (int k = 0; k < B; ++k) r[k] = method == "minimax" ? -xp[k] : sp[k] - xp[k];
       for (int k = 0; k < B; ++k) raw_regret += (sp[k] - xp[k]) / B;
-      const std::vector<double> A = Standardise(r);
+      const std::vector<double> A = StandardiseRegret(r);
       for (int k = 0; k < B; ++k)
         for (int d = 0; d < Z; ++d) {
           const int i = k * Z + d;

@@ -259,7 +259,7 @@ std::vector<SavedCheckpoint> RunCheckpoints(const fs::path& run, int member) {
     if (!fs::exists(tj)) continue;
     const nlohmann::json j = nlohmann::json::parse(ReadAll(tj.string()), nullptr, false);
     if (j.is_discarded() || !j.contains("env_steps")) continue;
-    out.push_back({j["env_steps"].get<int64_t>(), d.string()});
+    out.push_back({j["env_steps"].get<int64_t>(), d.string(), j.value("iteration", int64_t{0})});
   }
   return out;
 }
@@ -365,9 +365,7 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
       m.stage = e.stage;
       m.role = role;
       m.env_steps = e.saved.env_steps;
-      const nlohmann::json tj =
-          nlohmann::json::parse(ReadAll((fs::path(e.saved.dir) / "trainer.json").string()), nullptr, false);
-      m.iteration = tj.is_discarded() ? 0 : tj.value("iteration", int64_t{0});
+      m.iteration = e.saved.iteration;
       m.logged_return = e.logged.sparse_return;
       m.target = e.target;
       m.agent = "members/" + m.name;

@@ -35,6 +35,7 @@ struct CurvePoint {
 struct SavedCheckpoint {
   int64_t env_steps = 0;  // of the policy, when saved
   std::string dir;
+  int64_t iteration = 0;  // of the policy (its own trainer.json)
 };
 struct Extracted {
   std::string stage;        // init, mid, final
