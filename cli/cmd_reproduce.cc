@@ -15,6 +15,7 @@
 #include "cli/files.h"
 #include "game/check.h"
 #include "training/cmg_methods.h"
+#include "training/crg_methods.h"
 #include "training/pipeline.h"
 
 namespace goat::cli {
@@ -236,6 +237,68 @@ int RunReproduceCmg(const CmgArgs& a) {
   return 0;
 }
 
+
+struct CrgArgs {
+  std::string preset = "fast";
+  std::string out;
+  int seeds = 0;
+  std::vector<std::string> methods;
+};
+
+int RunReproduceCrg(const CrgArgs& a) {
+  training::CrgOptions o = training::CrgOptions::Preset(a.preset);
+  if (a.seeds > 0) o.seeds = a.seeds;
+  if (!a.methods.empty()) o.methods = a.methods;
+  const json r = training::ReproduceCrg(a.out, o, [](const std::string& s) { std::fputs(s.c_str(), stderr); });
+  const fs::path out(a.out);
+  json results = r;
+  for (auto& [m, v] : results["methods"].items())
+    for (auto& run : v["runs"]) run.erase("curve");
+  WriteAtomic(out / "results.json", results.dump(2) + "\n");
+  std::vector<std::string> names, cols;
+  std::vector<double> mean, se;
+  std::vector<std::vector<double>> cells, cells_se;
+  std::vector<plot::Series> curves;
+  for (int h = 1; h <= 11; ++h) cols.push_back("H" + std::to_string(h));
+  for (const std::string& m : o.methods) {
+    const json& v = r["methods"][m];
+    names.push_back(m);
+    mean.push_back(v["average_score"].get<double>());
+    se.push_back(v["se"].get<double>());
+    cells.push_back(v["per_heuristic"].get<std::vector<double>>());
+    cells_se.push_back(v["per_heuristic_se"].get<std::vector<double>>());
+    // Mean learning curve over seeds (cooperators only), on the first seed's step grid.
+    const json& runs = v["runs"];
+    if (runs.empty() || !runs[0].contains("curve")) continue;
+    plot::Series s{m, {}, {}};
+    for (size_t i = 0; i < runs[0]["curve"].size(); ++i) {
+      double y = 0;
+      int n = 0;
+      for (const json& run : runs)
+        if (i < run["curve"].size()) y += run["curve"][i]["return"].get<double>(), ++n;
+      s.x.push_back(runs[0]["curve"][i]["steps"].get<double>());
+      s.y.push_back(y / n);
+    }
+    curves.push_back(s);
+  }
+  WriteBars((out / "average_score.png").string(),
+            "CRG: average return over the 11 heuristic partners (" + a.preset + ", mean over seeds)", "mean +/- s.e.",
+            names, mean, se);
+  WriteHeatmap((out / "per_heuristic.png").string(), "CRG: return with each heuristic (BRDiv numbering)", names, cols,
+               cells, cells_se);
+  if (!curves.empty())
+    WriteLineCharts((out / "curves.png").string(),
+                    {plot::Panel{"CRG cooperators: return with their training partners (EMA, mean over seeds)", "env steps",
+                                 curves}});
+  std::printf("%s\n", json{{"methods", [&] {
+                              json m = json::object();
+                              for (const auto& [k, v] : r["methods"].items())
+                                m[k] = {{"average_score", v["average_score"]}, {"se", v["se"]}};
+                              return m;
+                            }()}}.dump().c_str());
+  return 0;
+}
+
 }  // namespace
 
 Runner RegisterReproduce(CLI::App& app) {
@@ -274,8 +337,20 @@ Runner RegisterReproduce(CLI::App& app) {
   cm->add_flag("--comedi-joint-gradient", c->o.comedi_joint_gradient,
                "CoMeDi's penalty also moves the partner it names (one summed loss), not only the member itself");
   cm->add_option("--out", c->out, "output directory")->required();
-  return [a, oc, c, cm] {
+  auto r = std::make_shared<CrgArgs>();
+  CLI::App* cr = sub->add_subcommand(
+      "crg", "The Cooperative Reaching Game (algorithms 3.2, project protocol 3.2.3): SP and MEP populations, FCP, MEP, "
+             "the CRG VAE, GAMMA, GOAT and MiniMax cooperators, each scored with the 11 heuristic partners; resumable "
+             "(finished stages are kept under --out); writes results.json, average_score.png, per_heuristic.png and "
+             "curves.png");
+  cr->add_option("--preset", r->preset, "full (3.2.3), fast (5.3: 1M cooperator steps, 5 PPO epochs) or smoke")
+      ->capture_default_str()->check(CLI::IsMember({"full", "fast", "smoke"}));
+  cr->add_option("--seeds", r->seeds, "seeds per method (default: the preset's; MiniMax runs one)")->check(CLI::Range(1, 100));
+  cr->add_option("--methods", r->methods, "methods (default: sp fcp mep gamma goat minimax)")->delimiter(',');
+  cr->add_option("--out", r->out, "output directory")->required();
+  return [a, oc, c, cm, r, cr] {
     if (cm->parsed()) return RunReproduceCmg(*c);
+    if (cr->parsed()) return RunReproduceCrg(*r);
     return oc->parsed() ? RunReproduceOvercooked(*a) : -1;
   };
 }

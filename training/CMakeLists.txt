@@ -16,6 +16,7 @@ goat_add_library(goat_training
     latent.cc
     pipeline.cc
     cmg_methods.cc
+    crg_methods.cc
     cmg.cc
     human_data.cc
     bc.cc
