@@ -2,6 +2,7 @@
 // evaluation), resumable stage by stage, with a Markdown + PNG report.
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -35,7 +36,77 @@ struct ReproduceArgs {
   std::vector<std::string> methods;
   double gate = -1;       // <0: the preset's
   int64_t gate_steps = -1;
+  std::string bundle;     // copy the final cooperators under this checkpoint root
 };
+
+// The methods bundled for the server (the list; MiniMax is an ablation and stays out).
+bool Bundled(const std::string& method) {
+  return method == "goat" || method == "gamma" || method == "mep" || method == "fcp" || method == "comedi" ||
+         method == "bcrl";
+}
+
+// index.json of a checkpoint root: every <layout>/<method>/seed<k>/config.json under it.
+void WriteCheckpointIndex(const fs::path& root) {
+  json list = json::array();
+  std::vector<fs::path> dirs;
+  for (const auto& layout : fs::directory_iterator(root))
+    if (layout.is_directory())
+      for (const auto& method : fs::directory_iterator(layout.path()))
+        if (method.is_directory())
+          for (const auto& seed : fs::directory_iterator(method.path()))
+            if (fs::is_regular_file(seed.path() / "config.json")) dirs.push_back(seed.path());
+  std::sort(dirs.begin(), dirs.end());
+  for (const fs::path& d : dirs) {
+    const std::string layout = d.parent_path().parent_path().filename().string();
+    const std::string method = d.parent_path().filename().string(), seed = d.filename().string();
+    if (seed.rfind("seed", 0) != 0) continue;
+    list.push_back({{"layout", layout}, {"method", method}, {"seed", std::stoi(seed.substr(4))},
+                    {"agent", method + ":" + layout + ":" + seed}});
+  }
+  WriteAtomic(root / "index.json", json{{"checkpoints", list}}.dump(1) + "\n");
+}
+
+// Copies each bundled method's final checkpoint with the command, config, metrics and evaluation
+// beside it: <root>/<layout>/<method>/seed<k>/{model.safetensors, config.json, training.json,
+// metrics.jsonl, evaluation.json}; then rewrites <root>/index.json.
+void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& a, const fs::path& root) {
+  const std::string layout = r["layout"].get<std::string>();
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+    if (!Bundled(it.key())) continue;
+    for (const json& sd : it.value()["seeds"]) {
+      const std::string seed = "seed" + std::to_string(sd["seed"].get<int>());
+      const fs::path run = dir / "coop" / it.key() / seed;
+      std::string latest = ReadAll((run / "checkpoints" / "latest").string());
+      while (!latest.empty() && (latest.back() == '\n' || latest.back() == ' ')) latest.pop_back();
+      const fs::path src = run / "checkpoints" / latest;
+      if (latest.empty() || !fs::is_regular_file(src / "model.safetensors"))
+        throw InputError("--bundle: no final checkpoint in " + run.string());
+      const fs::path dst = root / layout / it.key() / seed;
+      fs::create_directories(dst.parent_path());
+      ReplaceDirectory(dst, [&](const std::string& tmp) {
+        fs::create_directories(tmp);
+        fs::copy_file(src / "model.safetensors", fs::path(tmp) / "model.safetensors");
+        fs::copy_file(src / "config.json", fs::path(tmp) / "config.json");
+        fs::copy_file(run / "metrics.jsonl", fs::path(tmp) / "metrics.jsonl");
+        std::string cmd = "goat reproduce overcooked --layout " + layout + " --preset " + r["preset"].get<std::string>() +
+                          " --out " + a.out;
+        if (a.seeds > 0) cmd += " --seeds " + std::to_string(a.seeds);
+        const json training = {{"pipeline_command", cmd},
+                               {"stage", "coop_" + it.key() + "_" + seed},
+                               {"checkpoint", latest},
+                               {"run", json::parse(ReadAll((run / "run.json").string()))},
+                               {"pipeline", json::parse(ReadAll((dir / "pipeline.json").string()))}};
+        WriteAtomic(fs::path(tmp) / "training.json", training.dump(2) + "\n");
+        WriteAtomic(fs::path(tmp) / "evaluation.json",
+                    json{{"held_out_mean", sd["held_out"]}, {"greedy", sd["greedy"]}, {"partners", sd["partners"]},
+                         {"protocol", "final checkpoint, stochastic actions, both seats, 400-step episodes, old dynamics"}}
+                            .dump(2) + "\n");
+      });
+      std::fprintf(stderr, "bundled %s\n", dst.c_str());
+    }
+  }
+  WriteCheckpointIndex(root);
+}
 
 std::string Pm(const json& j) {
   char b[64];
@@ -201,6 +272,7 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   o.tty = isatty(STDERR_FILENO);
   const json r = training::RunOvercookedPipeline(a.out, plan, o);
   WriteReport(a.out, r);
+  if (!a.bundle.empty()) BundleCooperators(a.out, r, a, a.bundle);
   std::printf("%s\n", r.dump().c_str());
   return 0;
 }
@@ -323,6 +395,9 @@ Runner RegisterReproduce(CLI::App& app) {
   oc->add_option("--gate-steps", a->gate_steps,
                  "steps per member the populations train on to, once, when the gate fails (default: the preset's; 0: "
                  "no retry)")->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  oc->add_option("--bundle", a->bundle,
+                 "after the evaluation, copy the final GOAT / MEP+GAMMA / MEP / FCP cooperators (with their command, "
+                 "config, metrics and evaluation) under this checkpoint root and rewrite its index.json");
   auto c = std::make_shared<CmgArgs>();
   CLI::App* cm = sub->add_subcommand(
       "cmg", "The Cooperative Matrix Game (algorithms 3.1): SP, MEP, TrajeDi, CoMeDi, the CMG VAE, GAMMA, GOAT (corrected "

@@ -45,6 +45,30 @@ assert "VAE (kappa 100): epoch" in md and "marginal-action baseline" in md, md
 for f in ["curves.png", "matrix.png"]:
     assert os.path.getsize(os.path.join(d, f)) > 1000, f
 PY
+# --bundle on the finished pipeline copies the final cooperators (no stage runs again) and writes
+# the index; the agent names it gives are accepted by goat eval.
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --out "$out" --bundle "$work/ck" > /dev/null \
+  2> "$work/bundle.err" || fail "bundle: $(tail -3 "$work/bundle.err")"
+grep -q "== stage" "$work/bundle.err" && fail "bundling ran a stage again"
+python3 - "$work/ck" <<'PY' || fail "bundle contents"
+import json, os, sys
+root = sys.argv[1]
+idx = json.load(open(root + "/index.json"))["checkpoints"]
+assert sorted(e["method"] for e in idx) == ["fcp", "gamma", "goat", "mep"], idx
+for e in idx:
+    assert e["layout"] == "cramped_room" and e["seed"] == 1, e
+    assert e["agent"] == "%s:cramped_room:seed1" % e["method"], e
+    d = "%s/cramped_room/%s/seed1" % (root, e["method"])
+    for f in ["model.safetensors", "config.json", "training.json", "metrics.jsonl", "evaluation.json"]:
+        assert os.path.getsize(os.path.join(d, f)) > 0, (d, f)
+    t = json.load(open(d + "/training.json"))
+    assert t["pipeline_command"].startswith("goat reproduce overcooked --layout cramped_room --preset smoke"), t
+    assert t["run"]["config"]["env_steps"] > 0 and t["stage"] == "coop_%s_seed1" % e["method"], t
+    ev = json.load(open(d + "/evaluation.json"))
+    assert set(ev["partners"]) == {"sp2_mid", "sp2_final", "greedy"}, ev
+PY
+GOAT_CHECKPOINTS="$work/ck" "$goat" eval --layout cramped_room --agents goat:cramped_room:seed1 --partners greedy \
+  --episodes 1 > /dev/null 2> "$work/eval.err" || fail "a bundled agent does not play: $(tail -3 "$work/eval.err")"
 # A gate the populations cannot pass: they train on once to the raised budget, the gate is
 # measured again and recorded as failed, and the pipeline goes on (here with one method).
 "$goat" reproduce overcooked --layout cramped_room --preset smoke --gate 1000 --gate-steps 56000 --methods fcp \
