@@ -37,6 +37,7 @@ struct ReproduceArgs {
   double gate = -1;       // <0: the preset's
   int64_t gate_steps = -1;
   std::string bundle;     // copy the final cooperators under this checkpoint root
+  std::string human_data;
 };
 
 // The methods bundled for the server (the list; MiniMax is an ablation and stays out).
@@ -91,6 +92,7 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
         std::string cmd = "goat reproduce overcooked --layout " + layout + " --preset " + r["preset"].get<std::string>() +
                           " --out " + a.out;
         if (a.seeds > 0) cmd += " --seeds " + std::to_string(a.seeds);
+        if (!a.human_data.empty()) cmd += " --human-data " + a.human_data;
         const json training = {{"pipeline_command", cmd},
                                {"stage", "coop_" + it.key() + "_" + seed},
                                {"checkpoint", latest},
@@ -130,7 +132,7 @@ std::vector<plot::Series> Curves(const fs::path& dir, const json& results) {
         double h = 0;
         int n = 0;
         for (auto p = j["eval"].begin(); p != j["eval"].end(); ++p)
-          if (p.key() != "greedy") {
+          if (p.key() != "greedy" && p.key().rfind("bc_", 0) != 0) {
             h += p.value()["mean"].get<double>();
             ++n;
           }
@@ -152,16 +154,19 @@ std::vector<plot::Series> Curves(const fs::path& dir, const json& results) {
 
 void WriteReport(const fs::path& dir, const json& r) {
   std::ostringstream md;
+  bool bc = false;
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) bc = bc || it.value().contains("bc_test");
   md << "# Overcooked pipeline: " << r["layout"].get<std::string>() << ", preset " << r["preset"].get<std::string>()
      << "\n\nFinal checkpoints, mean ± s.e. over seeds of each seed's mean team return (both seats) with the "
         "held-out self-play partners (mid and final checkpoints) and with the scripted `greedy` agent.\n\n"
-     << "| method | seeds | held-out partners | greedy |\n|---|---|---|---|\n";
+     << "| method | seeds | held-out partners | greedy |" << (bc ? " bc_test |" : "") << "\n|---|---|---|---|"
+     << (bc ? "---|" : "") << "\n";
   std::vector<std::string> rows, cols;
   std::vector<std::vector<double>> mean, se;
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
     const json& m = it.value();
     md << "| " << it.key() << " | " << m["seeds"].size() << " | " << Pm(m["held_out"]) << " | " << Pm(m["greedy"])
-       << " |\n";
+       << " |" << (bc ? " " + (m.contains("bc_test") ? Pm(m["bc_test"]) : std::string("-")) + " |" : "") << "\n";
   }
   // Method × partner matrix (mean ± s.e. over seeds).
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
@@ -216,8 +221,9 @@ void WriteReport(const fs::path& dir, const json& r) {
       }
     }
   }
-  md << "\nQuality gate (self-play of the population finals): SP " << r["gate"]["sp_finals"].get<double>() << ", MEP "
-     << r["gate"]["mep_finals"].get<double>() << " (gate " << r["gate"]["gate"].get<double>() << ": "
+  md << "\nQuality gate (self-play of the population finals): SP " << r["gate"]["sp_finals"].get<double>();
+  if (r["gate"].contains("mep_finals")) md << ", MEP " << r["gate"]["mep_finals"].get<double>();
+  md << " (gate " << r["gate"]["gate"].get<double>() << ": "
      << (r["gate"]["passed"].get<bool>() ? "passed" : "FAILED") << ").\n\n| stage | wall time (s) |\n|---|---|\n";
   for (auto it = r["stages_wall_s"].begin(); it != r["stages_wall_s"].end(); ++it) {
     char b[64];
@@ -264,9 +270,14 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   if (a.gate >= 0) plan.gate = a.gate;
   if (a.gate_steps >= 0) plan.gate_steps = a.gate_steps;
   if (!a.methods.empty()) plan.methods = a.methods;
+  else if (!a.human_data.empty()) plan.methods.push_back("bcrl");
+  plan.human_data = a.human_data.empty() ? "" : fs::absolute(a.human_data).string();
+  if (plan.preset == "smoke") plan.bc_epochs = 2;
   for (const std::string& m : plan.methods)
-    if (m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax")
-      throw InputError("--methods: fcp, mep, gamma, goat, minimax; not " + m);
+    if (m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax" && m != "bcrl")
+      throw InputError("--methods: fcp, mep, gamma, goat, minimax, bcrl; not " + m);
+  if (std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end() && a.human_data.empty())
+    throw InputError("--methods bcrl needs --human-data (human games of the layout, as goat train bc reads them)");
   training::PipelineOptions o;
   o.log = [](const std::string& s) { std::fputs(s.c_str(), stderr); };
   o.tty = isatty(STDERR_FILENO);
@@ -395,8 +406,12 @@ Runner RegisterReproduce(CLI::App& app) {
   oc->add_option("--gate-steps", a->gate_steps,
                  "steps per member the populations train on to, once, when the gate fails (default: the preset's; 0: "
                  "no retry)")->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  oc->add_option("--human-data", a->human_data,
+                 "human games of the layout (.csv, .jsonl, .jsonl.gz): adds BC proxies (bc_train: first half of each "
+                 "game, bc_test: second half, an evaluation partner of every method) and the BC+RL cooperator")
+      ->check(CLI::ExistingFile);
   oc->add_option("--bundle", a->bundle,
-                 "after the evaluation, copy the final GOAT / MEP+GAMMA / MEP / FCP cooperators (with their command, "
+                 "after the evaluation, copy the final GOAT / MEP+GAMMA / MEP / FCP / BC+RL cooperators (with their command, "
                  "config, metrics and evaluation) under this checkpoint root and rewrite its index.json");
   auto c = std::make_shared<CmgArgs>();
   CLI::App* cm = sub->add_subcommand(

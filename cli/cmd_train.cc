@@ -100,63 +100,8 @@ struct BcArgs {
 };
 
 int RunTrainBc(const BcArgs& a) {
-  const fs::path run = a.out;
-  if (fs::exists(run / "run.json")) throw InputError(run.string() + " already holds a run; use another --out");
-  std::vector<training::HumanTrial> trials = training::ReadHumanData(a.data, training::ImportOptions{});
-  if (a.dynamics != "any" && a.dynamics != "old" && a.dynamics != "new")
-    throw InputError("--dynamics must be any, old or new");
-  {
-    std::vector<training::HumanTrial> keep;
-    for (auto& t : trials)
-      if ((a.layout.empty() || t.layout == a.layout) &&
-          (a.dynamics == "any" || t.old_dynamics == (a.dynamics == "old")))
-        keep.push_back(std::move(t));
-    trials = std::move(keep);
-  }
-  if (trials.empty()) throw InputError(a.data + ": no games match --layout / --dynamics");
-  for (const auto& t : trials)
-    if (t.layout != trials[0].layout || t.old_dynamics != trials[0].old_dynamics)
-      throw InputError(a.data + ": games on several layouts or dynamics; pick one with --layout and --dynamics");
-  const overcooked::Layout L =
-      overcooked::Layout::Load(trials[0].layout, overcooked::LayoutOptions{trials[0].old_dynamics});
-  training::BcSamples samples = training::BuildBcSamples(trials, a.options.steps, a.options.drop_idle);
-  const training::BcOptions& o = a.options;
-  fs::create_directories(run / "checkpoints");
-  nlohmann::json r = {{"command", "train bc"}, {"data", a.data},       {"layout", L.name()},
-                      {"old_dynamics", trials[0].old_dynamics}, {"trials", trials.size()},
-                      {"samples", samples.size()}, {"steps", o.steps}, {"epochs", o.epochs},
-                      {"batch", o.batch},         {"lr", o.lr},         {"adam_eps", o.adam_eps},
-                      {"val_fraction", o.val_fraction}, {"drop_idle", o.drop_idle}, {"hidden", o.hidden}, {"seed", o.seed}};
-  WriteAtomic(run / "run.json", r.dump(2) + "\n");
-  std::ofstream metrics(run / "metrics.jsonl", std::ios::trunc);
-  training::BcResult res = training::TrainBc(samples, L, trials[0].old_dynamics, o, [&](const training::BcEpoch& e) {
-    metrics << e.Json() << "\n";
-    metrics.flush();
-    if (e.epoch % 10 == 0 || e.epoch == o.epochs)
-      std::fprintf(stderr, "epoch %d/%d  train loss %.3f acc %.3f  val loss %.3f acc %.3f\n", e.epoch, o.epochs,
-                   e.train_loss, e.train_accuracy, e.val_loss, e.val_accuracy);
-  });
-  nlohmann::json result = {{"train_samples", res.train_samples},
-                           {"val_samples", res.val_samples},
-                           {"majority_action", overcooked::kActionNames[res.majority_action]},
-                           {"majority_val_accuracy", res.majority_val_accuracy},
-                           {"best", nlohmann::json::parse(res.best.Json())},
-                           {"last", nlohmann::json::parse(res.last.Json())}};
-  auto save = [&](agents::ActorNetwork& actor, const std::string& name) {
-    agents::CheckpointConfig c = actor.config();
-    agents::ActorNetwork copy([&] {
-      c.metrics_json = result.dump();
-      c.steps = static_cast<int64_t>(res.train_samples);
-      return c;
-    }());
-    copy.module().LoadState(actor.module().State());
-    ReplaceDirectory(run / "checkpoints" / name,
-                     [&](const std::string& tmp) { agents::SaveCheckpoint(tmp, copy); });
-  };
-  save(*res.best_actor, "best");
-  save(*res.last_actor, "final");
-  result["checkpoint"] = (run / "checkpoints" / "best").string();
-  WriteAtomic(run / "result.json", result.dump(2) + "\n");
+  const nlohmann::json result = training::TrainBcRun(a.out, a.data, a.layout, a.dynamics, a.options,
+                                                     [](const std::string& s) { std::fputs(s.c_str(), stderr); });
   std::printf("%s\n", result.dump().c_str());
   return 0;
 }

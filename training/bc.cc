@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <numeric>
@@ -10,9 +12,11 @@
 #include "agents/nn/optim.h"
 #include "game/check.h"
 #include "game/encodings.h"
+#include "game/files.h"
 
 namespace goat::training {
 namespace ov = goat::overcooked;
+namespace fs = std::filesystem;
 
 BcSamples BuildBcSamples(const std::vector<HumanTrial>& trials, const std::string& steps, bool drop_idle) {
   if (steps != "all" && steps != "first-half" && steps != "second-half")
@@ -156,5 +160,69 @@ BcResult TrainBc(const BcSamples& samples, const ov::Layout& layout, bool old_dy
   res.last_actor = Copy(actor);
   return res;
 }
+
+nlohmann::json TrainBcRun(const fs::path& run, const std::string& data, const std::string& layout,
+                          const std::string& dynamics, const BcOptions& o, const std::function<void(const std::string&)>& log) {
+  if (fs::exists(run / "run.json")) throw InputError(run.string() + " already holds a run; use another --out");
+  std::vector<HumanTrial> trials = ReadHumanData(data, ImportOptions{});
+  if (dynamics != "any" && dynamics != "old" && dynamics != "new")
+    throw InputError("--dynamics must be any, old or new");
+  {
+    std::vector<HumanTrial> keep;
+    for (auto& t : trials)
+      if ((layout.empty() || t.layout == layout) &&
+          (dynamics == "any" || t.old_dynamics == (dynamics == "old")))
+        keep.push_back(std::move(t));
+    trials = std::move(keep);
+  }
+  if (trials.empty()) throw InputError(data + ": no games match --layout / --dynamics");
+  for (const auto& t : trials)
+    if (t.layout != trials[0].layout || t.old_dynamics != trials[0].old_dynamics)
+      throw InputError(data + ": games on several layouts or dynamics; pick one with --layout and --dynamics");
+  const overcooked::Layout L =
+      overcooked::Layout::Load(trials[0].layout, overcooked::LayoutOptions{trials[0].old_dynamics});
+  BcSamples samples = BuildBcSamples(trials, o.steps, o.drop_idle);
+  fs::create_directories(run / "checkpoints");
+  nlohmann::json r = {{"command", "train bc"}, {"data", data},       {"layout", L.name()},
+                      {"old_dynamics", trials[0].old_dynamics}, {"trials", trials.size()},
+                      {"samples", samples.size()}, {"steps", o.steps}, {"epochs", o.epochs},
+                      {"batch", o.batch},         {"lr", o.lr},         {"adam_eps", o.adam_eps},
+                      {"val_fraction", o.val_fraction}, {"drop_idle", o.drop_idle}, {"hidden", o.hidden}, {"seed", o.seed}};
+  WriteAtomic(run / "run.json", r.dump(2) + "\n");
+  std::ofstream metrics(run / "metrics.jsonl", std::ios::trunc);
+  BcResult res = TrainBc(samples, L, trials[0].old_dynamics, o, [&](const BcEpoch& e) {
+    metrics << e.Json() << "\n";
+    metrics.flush();
+    if ((e.epoch % 10 == 0 || e.epoch == o.epochs) && log) {
+      char b[200];
+      std::snprintf(b, sizeof b, "epoch %d/%d  train loss %.3f acc %.3f  val loss %.3f acc %.3f\n", e.epoch, o.epochs,
+                    e.train_loss, e.train_accuracy, e.val_loss, e.val_accuracy);
+      log(b);
+    }
+  });
+  nlohmann::json result = {{"train_samples", res.train_samples},
+                           {"val_samples", res.val_samples},
+                           {"majority_action", overcooked::kActionNames[res.majority_action]},
+                           {"majority_val_accuracy", res.majority_val_accuracy},
+                           {"best", nlohmann::json::parse(res.best.Json())},
+                           {"last", nlohmann::json::parse(res.last.Json())}};
+  auto save = [&](agents::ActorNetwork& actor, const std::string& name) {
+    agents::CheckpointConfig c = actor.config();
+    agents::ActorNetwork copy([&] {
+      c.metrics_json = result.dump();
+      c.steps = static_cast<int64_t>(res.train_samples);
+      return c;
+    }());
+    copy.module().LoadState(actor.module().State());
+    ReplaceDirectory(run / "checkpoints" / name,
+                     [&](const std::string& tmp) { agents::SaveCheckpoint(tmp, copy); });
+  };
+  save(*res.best_actor, "best");
+  save(*res.last_actor, "final");
+  result["checkpoint"] = (run / "checkpoints" / "best").string();
+  WriteAtomic(run / "result.json", result.dump(2) + "\n");
+  return result;
+}
+
 
 }  // namespace goat::training

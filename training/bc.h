@@ -4,8 +4,10 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -58,5 +60,13 @@ struct BcResult {
 // Trains on `samples` for `layout` (recorded in the checkpoint config); on_epoch sees each epoch.
 BcResult TrainBc(const BcSamples& samples, const overcooked::Layout& layout, bool old_dynamics,
                  const BcOptions& options, const std::function<void(const BcEpoch&)>& on_epoch = {});
+
+// A BC run directory (goat train bc and the pipeline's BC stage): reads `data`, keeps the games on
+// `layout` (empty: any) with `dynamics` (any, old, new), trains, and writes run.json,
+// metrics.jsonl, checkpoints/best and checkpoints/final, and result.json (returned). InputError
+// when run already holds a run or no game matches.
+nlohmann::json TrainBcRun(const std::filesystem::path& run, const std::string& data, const std::string& layout,
+                          const std::string& dynamics, const BcOptions& options,
+                          const std::function<void(const std::string&)>& log);
 
 }  // namespace goat::training

@@ -1,5 +1,6 @@
 #include "training/pipeline.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -7,6 +8,7 @@
 #include "agents/eval.h"
 #include "game/check.h"
 #include "game/files.h"
+#include "training/bc.h"
 #include "training/evaluation.h"
 #include "training/latent.h"
 #include "training/population.h"
@@ -62,6 +64,11 @@ json CooperatorInfo(const CooperatorSpec& s) {
                         {"kl_coef", o.kl_coef},         {"entropy_coef", s.entropy_coef},
                         {"mean_clip", s.mean_clip},     {"regularise", s.regularise}};
     }
+  } else if (s.method == "bcrl") {
+    if (s.partner.empty()) throw InputError("bcrl: the BC partner's checkpoint is required");
+    std::unique_ptr<agents::ActorNetwork> partner(agents::LoadCheckpoint(s.partner));
+    layout = partner->config().layout;
+    r["partner"] = fs::absolute(s.partner).string();
   } else {
     if (s.pool.empty()) throw InputError("--pool: a population directory is required");
     const Population pool = LoadPopulation(s.pool);
@@ -80,6 +87,15 @@ json CooperatorInfo(const CooperatorSpec& s) {
     eval_pools.push_back(fs::absolute(e).string());
   }
   for (const std::string& spec : s.eval_agents) ScriptedPartner check(spec);
+  json eval_checkpoints = json::array();
+  for (const auto& [name, c] : s.eval_checkpoints) {
+    std::unique_ptr<agents::ActorNetwork> a(agents::LoadCheckpoint(c));
+    if (a->config().layout != layout)
+      throw InputError("evaluation checkpoint " + c + ": layout " + a->config().layout + ", the run's is " + layout);
+    eval_checkpoints.push_back({{"name", name}, {"checkpoint", fs::absolute(c).string()}});
+    ++held_out;
+  }
+  r["eval_checkpoints"] = eval_checkpoints;
   if (held_out == 0 && s.eval_agents.empty())
     throw InputError("no evaluation partners: give --eval-pool (a population with held-out members) or --eval-agent");
   r["eval_pools"] = eval_pools;
@@ -126,6 +142,14 @@ CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec
       trainer = std::make_unique<GammaTrainer>(cfg, layout, seed, v.decoder, "gamma");
     else
       trainer = std::make_unique<GoatTrainer>(cfg, layout, seed, v.decoder, AdversaryFrom(info.at("adversary")));
+  } else if (method == "bcrl") {
+    auto partner = std::make_shared<NetworkPartner>(
+        std::shared_ptr<agents::ActorNetwork>(agents::LoadCheckpoint(info.at("partner").get<std::string>())), "bc_train");
+    PoolOptions po;
+    po.algorithm = "bcrl";
+    po.id_planes = cfg.policy_id_planes;
+    pool_size = 1;
+    trainer = std::make_unique<PoolTrainer>(cfg, layout, seed, std::vector<std::shared_ptr<PartnerPolicy>>{partner}, po);
   } else {
     const Population pool = LoadPopulation(info.at("pool").get<std::string>());
     for (EvalPartner& e : HeldOutPartners(pool)) eval.push_back(e);
@@ -142,6 +166,12 @@ CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec
     const std::string s = e.get<std::string>();
     eval.push_back({s, std::make_shared<ScriptedPartner>(s)});
   }
+  if (info.contains("eval_checkpoints"))
+    for (const auto& e : info.at("eval_checkpoints")) {
+      const std::string name = e.at("name").get<std::string>();
+      std::shared_ptr<agents::ActorNetwork> a(agents::LoadCheckpoint(e.at("checkpoint").get<std::string>()));
+      eval.push_back({name, std::make_shared<NetworkPartner>(a, name)});
+    }
   DriveOptions o;
   o.iterations = iterations;
   o.resume = spec == nullptr;
@@ -219,7 +249,8 @@ json PlanJson(const PipelinePlan& p) {
           {"coop_preset", p.coop_preset}, {"vae_preset", p.vae_preset}, {"sp_members", p.sp_members},
           {"sp_held_out", p.sp_held_out}, {"mep_members", p.mep_members}, {"seeds", p.seeds},
           {"minimax_seeds", p.minimax_seeds}, {"kappa", p.kappa},       {"eval_episodes", p.eval_episodes},
-          {"gate", p.gate},             {"gate_steps", p.gate_steps},   {"methods", p.methods}};
+          {"gate", p.gate},             {"gate_steps", p.gate_steps},   {"methods", p.methods},
+          {"human_data", p.human_data}, {"bc_epochs", p.bc_epochs}};
 }
 
 // Raises every run of a population to `steps` per member and drops its extracted members, so
@@ -310,7 +341,14 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     return json{{"members", p.members.size()}, {"pool", p.WithRole("pool").size()}};
   };
   stage("pop_sp", [&] { return population(sp_dir, "sp", plan.sp_members, plan.sp_held_out); });
-  stage("pop_mep", [&] { return population(mep_dir, "mep", plan.mep_members, 0); });
+  auto uses = [&](std::initializer_list<const char*> ms) {
+    for (const char* m : ms)
+      if (std::find(plan.methods.begin(), plan.methods.end(), m) != plan.methods.end()) return true;
+    return false;
+  };
+  // The MEP population trains the MEP cooperator and the VAE; the VAE the latent methods.
+  const bool need_vae = uses({"gamma", "goat", "minimax"}), need_mep = need_vae || uses({"mep"});
+  if (need_mep) stage("pop_mep", [&] { return population(mep_dir, "mep", plan.mep_members, 0); });
   stage("gate", [&] {
     ThreadPool pool(2);
     json per = json::object();
@@ -318,8 +356,9 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     int64_t extended = 0;
     for (int attempt = 0; attempt < 2; ++attempt) {
       const double sp = FinalsSelfPlay(LoadPopulation(sp_dir), 8, &pool, per);
-      const double mep = FinalsSelfPlay(LoadPopulation(mep_dir), 8, &pool, per);
-      out = {{"gate", plan.gate}, {"sp_finals", sp}, {"mep_finals", mep}, {"per_member", per}, {"attempt", attempt}};
+      const double mep = need_mep ? FinalsSelfPlay(LoadPopulation(mep_dir), 8, &pool, per) : sp;
+      out = {{"gate", plan.gate}, {"sp_finals", sp}, {"per_member", per}, {"attempt", attempt}};
+      if (need_mep) out["mep_finals"] = mep;
       char buf[200];
       std::snprintf(buf, sizeof buf, "quality gate: SP finals %.1f, MEP finals %.1f in self-play (gate %.0f)\n", sp, mep,
                     plan.gate);
@@ -329,15 +368,18 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
       if (pass || attempt == 1 || plan.gate_steps <= 0) break;
       log("quality gate failed: training the populations on to " + std::to_string(plan.gate_steps) +
           " steps per member\n");
-      for (const fs::path& p : {sp_dir, mep_dir}) ExtendPopulation(p, plan.gate_steps);
+      ExtendPopulation(sp_dir, plan.gate_steps);
       population(sp_dir, "sp", plan.sp_members, plan.sp_held_out);
-      population(mep_dir, "mep", plan.mep_members, 0);
+      if (need_mep) {
+        ExtendPopulation(mep_dir, plan.gate_steps);
+        population(mep_dir, "mep", plan.mep_members, 0);
+      }
       extended = plan.gate_steps;
     }
     if (extended > 0) out["extended_to"] = extended;
     return out;
   });
-  stage("vae", [&] {
+  if (need_vae) stage("vae", [&] {
     if (!fs::exists(vae_dir / "vae.json")) {
       VaeConfig c = LoadVaeConfig(plan.vae_preset);
       if (plan.threads > 0) c.threads = plan.threads;
@@ -348,6 +390,29 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     vo.log = o.log;
     return json{{"selection", TrainVae(vae_dir, vo)}};
   });
+  // BC proxies (bcrl): bc_train on the first half of each human game, bc_test on the second.
+  const bool bcrl = std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end();
+  const fs::path bc_train = dir / "bc" / "train" / "checkpoints" / "best", bc_test = dir / "bc" / "test" / "checkpoints" / "best";
+  if (bcrl) {
+    if (plan.human_data.empty()) throw InputError("bcrl needs human games of the layout (--human-data)");
+    stage("bc", [&] {
+      json out;
+      for (const auto& [name, half] : {std::pair{"train", "first-half"}, {"test", "second-half"}}) {
+        const fs::path run = dir / "bc" / name;
+        if (fs::exists(run / "result.json")) {
+          out[name] = json::parse(ReadAll((run / "result.json").string()));
+          continue;
+        }
+        fs::remove_all(run);  // an interrupted BC run restarts (it takes seconds)
+        BcOptions bo;
+        bo.steps = half;
+        bo.epochs = plan.bc_epochs;
+        bo.seed = std::string(name) == "train" ? 1 : 2;
+        out[name] = TrainBcRun(run, plan.human_data, plan.layout, "any", bo, o.log);
+      }
+      return out;
+    });
+  }
   // Cooperators.
   struct Run {
     std::string method;
@@ -368,6 +433,8 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
       s.matmul = plan.matmul;
       s.eval_pools = {sp_dir.string()};
       s.eval_agents = {"greedy"};
+      if (bcrl) s.eval_checkpoints = {{"bc_test", bc_test.string()}};
+      if (r.method == "bcrl") s.partner = bc_train.string();
       if (r.method == "fcp") s.pool = sp_dir.string();
       if (r.method == "mep") s.pool = mep_dir.string();
       s.vae = vae_dir.string();
@@ -381,6 +448,9 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     const Population sp = LoadPopulation(sp_dir);
     std::vector<std::shared_ptr<PartnerPolicy>> partners = PopulationPartners(sp, "held_out", {"mid", "final"});
     partners.push_back(std::make_shared<ScriptedPartner>("greedy"));
+    if (bcrl)
+      partners.push_back(std::make_shared<NetworkPartner>(
+          std::shared_ptr<agents::ActorNetwork>(agents::LoadCheckpoint(bc_test.string())), "bc_test"));
     std::vector<PartnerPolicy*> raw;
     for (auto& p : partners) raw.push_back(p.get());
     ThreadPool pool(2);
@@ -399,11 +469,11 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     }
     return json{{"runs", per_run}};
   });
-  // Aggregate: per method, mean ± s.e. over seeds of (a) the mean over held-out partners and
-  // (b) greedy.
+  // Aggregate: per method, mean ± s.e. over seeds of (a) the mean over the held-out SP partners,
+  // (b) greedy and (c) bc_test when there is one.
   json methods = json::object();
   for (const std::string& m : plan.methods) {
-    std::vector<double> held, greedy;
+    std::vector<double> held, greedy, bc;
     json seeds = json::array();
     for (const Run& r : runs) {
       if (r.method != m) continue;
@@ -411,18 +481,27 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
       double h = 0;
       int n = 0;
       for (auto it = p.begin(); it != p.end(); ++it)
-        if (it.key() != "greedy") {
+        if (it.key() != "greedy" && it.key().rfind("bc_", 0) != 0) {
           h += it.value()["mean"].get<double>();
           ++n;
         }
       held.push_back(n ? h / n : 0.0);
       greedy.push_back(p.contains("greedy") ? p["greedy"]["mean"].get<double>() : 0.0);
-      seeds.push_back({{"seed", r.seed}, {"held_out", held.back()}, {"greedy", greedy.back()}, {"partners", p}});
+      json seed = {{"seed", r.seed}, {"held_out", held.back()}, {"greedy", greedy.back()}, {"partners", p}};
+      if (p.contains("bc_test")) {
+        bc.push_back(p["bc_test"]["mean"].get<double>());
+        seed["bc_test"] = bc.back();
+      }
+      seeds.push_back(seed);
     }
     const agents::Summary hs = agents::Summarize(held), gs = agents::Summarize(greedy);
     methods[m] = {{"held_out", {{"mean", hs.mean}, {"se", hs.stderr_}}},
                   {"greedy", {{"mean", gs.mean}, {"se", gs.stderr_}}},
                   {"seeds", seeds}};
+    if (!bc.empty()) {
+      const agents::Summary bs = agents::Summarize(bc);
+      methods[m]["bc_test"] = {{"mean", bs.mean}, {"se", bs.stderr_}};
+    }
   }
   const json results = {{"layout", plan.layout}, {"preset", plan.preset}, {"methods", methods},
                         {"stages_wall_s", walls}, {"gate", json::parse(ReadAll((dir / "stages" / "gate.json").string()))}};

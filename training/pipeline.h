@@ -9,6 +9,7 @@
 //   stages/<stage>.json             {"done", "wall_s", …} per finished stage
 //   pops/sp, pops/mep               populations (goat train pop)
 //   vae/                            the VAE (goat vae train)
+//   bc/train, bc/test               BC proxies (goat train bc), when bcrl is among the methods
 //   coop/<method>/seed<k>/          cooperator runs
 //   results.json                    per method: final-checkpoint return with each evaluation
 //                                   partner (mean ± s.e. over seeds), per seed, and the stages'
@@ -20,6 +21,7 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace goat::training {
@@ -35,6 +37,9 @@ struct CooperatorSpec {
   uint64_t seed = 1;
   std::vector<std::string> eval_pools;   // their held-out mid/final members evaluate
   std::vector<std::string> eval_agents;  // scripted specs
+  std::string partner;                   // bcrl: the frozen partner's checkpoint (a BC proxy)
+  // Checkpoints that evaluate too (e.g. bc_test): name → checkpoint directory.
+  std::vector<std::pair<std::string, std::string>> eval_checkpoints;
   std::string matmul;                    // empty: the preset's
   // goat / minimax: "code" or "paper" settings, the entropy bonus, mean clipping, and whether
   // the KL/entropy terms carry gradient (false: the released MiniMax).
@@ -69,6 +74,10 @@ struct PipelinePlan {
   double gate = 60;            // self-play return the SP and MEP finals must reach (0: no gate)
   int64_t gate_steps = 0;      // population steps per member after a failed gate (0: no retry)
   std::vector<std::string> methods = {"fcp", "mep", "gamma", "goat", "minimax"};
+  // Human games of the layout (bcrl): BC proxies bc_train (first half of each game) and bc_test
+  // (second half, an evaluation partner of every method) are trained from them (§2.2.5).
+  std::string human_data;
+  int bc_epochs = 100;
   int threads = 0;
   std::string matmul;
   static PipelinePlan For(const std::string& layout, const std::string& preset);

@@ -86,6 +86,28 @@ assert all(m["env_steps"] > 50400 for m in finals), finals
 assert set(json.load(open(d + "/results.json"))["methods"]) == {"fcp"}
 assert "FAILED" in open(d + "/report.md").read()
 PY
+# BC+RL alone: BC proxies from human games (bc_train on the first half, bc_test on the second),
+# the BC+RL cooperator, bc_test as an evaluation partner; no MEP population and no VAE.
+data="$(dirname "$0")/../data/human/cramped_room__2019__all_dummy_subset.jsonl.gz"
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --methods bcrl --human-data "$data" \
+  --out "$work/bcrl" > /dev/null 2> "$work/bcrl.err" || fail "bcrl pipeline: $(tail -3 "$work/bcrl.err")"
+python3 - "$work/bcrl" <<'PY' || fail "bcrl pipeline outputs"
+import json, os, sys
+d = sys.argv[1]
+r = json.load(open(d + "/results.json"))
+assert set(r["methods"]) == {"bcrl"}, r["methods"].keys()
+m = r["methods"]["bcrl"]
+assert set(m["seeds"][0]["partners"]) == {"sp2_mid", "sp2_final", "greedy", "bc_test"}, m
+assert "bc_test" in m and m["bc_test"]["mean"] >= 0, m
+run = json.load(open(d + "/coop/bcrl/seed1/run.json"))
+assert run["partner"].endswith("bc/train/checkpoints/best") and run["eval_checkpoints"][0]["name"] == "bc_test", run
+bc = json.load(open(d + "/stages/bc.json"))
+assert bc["train"]["train_samples"] > 0 and bc["test"]["train_samples"] > 0, bc
+assert not os.path.exists(d + "/stages/pop_mep.json") and not os.path.exists(d + "/stages/vae.json")
+assert "bc_test |" in open(d + "/report.md").read()
+PY
+"$goat" reproduce overcooked --layout cramped_room --preset smoke --methods bcrl --out "$work/nobc" > /dev/null 2>&1
+[[ $? == 2 ]] || fail "bcrl without --human-data was not refused"
 # Another layout into the same directory is refused.
 "$goat" reproduce overcooked --layout counter_circuit_o_1order --preset smoke --out "$out" > /dev/null 2>&1
 [[ $? == 2 ]] || fail "a pipeline for another layout was not refused"
