@@ -424,6 +424,9 @@ Runner RegisterReproduce(CLI::App& app) {
       ->capture_default_str()->check(CLI::Range(1, 64));
   cm->add_option("--comedi-alpha", c->o.comedi_alpha, "CoMeDi's cross-play penalty weight")->capture_default_str()
       ->check(CLI::Range(0.0, 100.0));
+  cm->add_flag("--comedi-simultaneous{false}", c->o.comedi_serial,
+               "CoMeDi members all train at once against each other's current policies (default: serially, each "
+               "against the finished ones, as CoMeDi does)");
   cm->add_flag("--comedi-joint-gradient", c->o.comedi_joint_gradient,
                "CoMeDi's penalty also moves the partner it names (one summed loss), not only the member itself");
   cm->add_option("--out", c->out, "output directory")->required();

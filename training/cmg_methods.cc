@@ -156,6 +156,55 @@ CmgPool TrainCmgPool(const cmg::MatrixGame& game, const CmgPoolOptions& o) {
   };
   CmgPool out;
   out.start = snapshot();
+  if (m == "comedi" && o.comedi_serial) {
+    // CoMeDi's own schedule (§2.2.3): member k trains alone for `steps` steps against the finished
+    // members 1..k−1 (−SP_k + α·max_j XP(k, j)); then the BR trains against the finished pool.
+    std::vector<CmgPolicy> mid = out.start;
+    for (int k = 1; k < K; ++k)
+      for (int step = 0; step < o.steps; ++step) {
+        const CmgPolicy ck = pol[k]->Get();
+        const Dist pk = ck.Row(), qk = ck.Col();
+        std::vector<double> gp = G.Pq(qk), gq = G.PTp(pk);
+        int best = -1;
+        double bx = -1e300;
+        std::vector<Dist> pj(K), qj(K);
+        for (int j = 1; j < k; ++j) {
+          const CmgPolicy cj = pol[j]->Get();
+          pj[j] = cj.Row();
+          qj[j] = cj.Col();
+          const double xp = G.E(pk, qj[j]) + G.E(pj[j], qk);
+          if (xp > bx) bx = xp, best = j;
+        }
+        if (best > 0) {
+          Axpy(gp, -o.alpha, G.Pq(qj[best]));
+          Axpy(gq, -o.alpha, G.PTp(pj[best]));
+        }
+        pol[k]->SetAscent(SoftmaxBack(pk, gp), SoftmaxBack(qk, gq));
+        opt[k]->Step();
+        if (step == 100) mid[k] = pol[k]->Get();
+      }
+    std::vector<Dist> p(K), q(K);
+    for (int k = 1; k < K; ++k) {
+      const CmgPolicy c = pol[k]->Get();
+      p[k] = c.Row();
+      q[k] = c.Col();
+    }
+    for (int step = 0; step < o.steps; ++step) {
+      const CmgPolicy c0 = pol[0]->Get();
+      const Dist p0 = c0.Row(), q0 = c0.Col();
+      std::vector<double> gp = G.Pq(q0), gq = G.PTp(p0);
+      for (int i = 1; i < K; ++i) {
+        Axpy(gp, 1.0, G.Pq(q[i]));
+        Axpy(gq, 1.0, G.PTp(p[i]));
+      }
+      pol[0]->SetAscent(SoftmaxBack(p0, gp), SoftmaxBack(q0, gq));
+      opt[0]->Step();
+      if (step == 100) mid[0] = pol[0]->Get();
+    }
+    out.mid = mid;
+    out.end = snapshot();
+    return out;
+  }
   for (int step = 0; step < o.steps; ++step) {
     std::vector<Dist> p(K), q(K);
     for (int k = 0; k < K; ++k) {
@@ -560,6 +609,7 @@ json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& ro,
       if (m == "comedi") {
         po.alpha = ro.comedi_alpha;
         po.comedi_joint_gradient = ro.comedi_joint_gradient;
+        po.comedi_serial = ro.comedi_serial;
       }
       po.seed = static_cast<uint64_t>(s);
       const CmgPool pool = TrainCmgPool(game, po);
@@ -649,7 +699,8 @@ json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& ro,
   }
   return {{"game", game_name},        {"n", n},         {"block_rewards", game.block_rewards()},
           {"options", {{"seeds", seeds}, {"comedi_members", ro.comedi_members}, {"comedi_alpha", ro.comedi_alpha},
-                       {"comedi_joint_gradient", ro.comedi_joint_gradient}}},
+                       {"comedi_joint_gradient", ro.comedi_joint_gradient},
+                       {"comedi_serial", ro.comedi_serial}}},
           {"methods", methods},       {"vae_loss", vae_loss},
           {"heatmaps", heatmaps},     {"adversary_regret_seed0", regrets}};
 }

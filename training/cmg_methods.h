@@ -37,6 +37,10 @@ struct CmgPoolOptions {
   // CoMeDi: the penalty's gradient also reaches the partner j* (one summed loss differentiated
   // as a whole) instead of only member i's own parameters.
   bool comedi_joint_gradient = false;
+  // CoMeDi's serial schedule: each member trains in turn against the finished ones, then the BR
+  // against the finished pool (false: all simultaneously, the max over the members' current
+  // policies).
+  bool comedi_serial = true;
 };
 
 struct CmgPool {
@@ -119,6 +123,7 @@ struct CmgReproduceOptions {
   int comedi_members = 7;     // beside its BR (the released pool of 8 includes the BR)
   double comedi_alpha = 1.0;
   bool comedi_joint_gradient = false;
+  bool comedi_serial = true;
 };
 nlohmann::json ReproduceCmg(const std::string& game_name, const CmgReproduceOptions& o,
                             const std::function<void(const std::string&)>& log);

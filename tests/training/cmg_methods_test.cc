@@ -85,7 +85,17 @@ TEST(CmgPool, EachObjectiveDoesWhatItIsFor) {
   const CmgPool co = TrainCmgPool(Game(), o);
   std::set<int> blocks;
   for (size_t i = 1; i < co.end.size(); ++i) blocks.insert(Game().Block(ArgMax(co.end[i].Row())));
-  EXPECT_GE(blocks.size(), 5u) << "CoMeDi's cross-play penalty did not spread the members";
+  // Serially, each member leaves the blocks of the finished ones: the 7 members take the 7 blocks
+  // that pay anything (block 8 pays nothing), the first one the global maximum.
+  EXPECT_EQ(blocks.size(), 7u) << "CoMeDi's cross-play penalty did not spread the members";
+  EXPECT_EQ(blocks.count(7), 0u);
+  EXPECT_EQ(Game().Block(ArgMax(co.end[1].Row())), 5);
+  o.comedi_serial = false;
+  std::set<int> together;
+  const CmgPool cs = TrainCmgPool(Game(), o);
+  for (size_t i = 1; i < cs.end.size(); ++i) together.insert(Game().Block(ArgMax(cs.end[i].Row())));
+  EXPECT_GE(together.size(), 4u);
+  o.comedi_serial = true;
   EXPECT_EQ(co.start.size(), 8u);
   EXPECT_EQ(co.mid.size(), 8u);
   o.method = "lipo";
