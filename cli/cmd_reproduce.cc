@@ -432,13 +432,13 @@ Runner RegisterReproduce(CLI::App& app) {
   cm->add_option("--out", c->out, "output directory")->required();
   auto r = std::make_shared<CrgArgs>();
   CLI::App* cr = sub->add_subcommand(
-      "crg", "The Cooperative Reaching Game (algorithms 3.2, project protocol 3.2.3): SP and MEP populations, FCP, MEP, "
-             "the CRG VAE, GAMMA, GOAT and MiniMax cooperators, each scored with the 11 heuristic partners; resumable "
+      "crg", "The Cooperative Reaching Game (algorithms 3.2, project protocol 3.2.3): SP and MEP populations, then SP, FCP, "
+             "MEP, GAMMA, GOAT and MiniMax cooperators (the CRG VAE for the latent ones), each scored with the 11 heuristic partners; resumable "
              "(finished stages are kept under --out); writes results.json, average_score.png, per_heuristic.png and "
              "curves.png");
   cr->add_option("--preset", r->preset, "full (3.2.3), fast (5.3: 1M cooperator steps, 5 PPO epochs) or smoke")
       ->capture_default_str()->check(CLI::IsMember({"full", "fast", "smoke"}));
-  cr->add_option("--seeds", r->seeds, "seeds per method (default: the preset's; MiniMax runs one)")->check(CLI::Range(1, 100));
+  cr->add_option("--seeds", r->seeds, "seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
   cr->add_option("--methods", r->methods, "methods (default: sp fcp mep gamma goat minimax)")->delimiter(',');
   cr->add_option("--out", r->out, "output directory")->required();
   return [a, oc, c, cm, r, cr] {

@@ -89,6 +89,9 @@ endif()
 add_test(NAME cli_cmg_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmg_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_cmg_contract PROPERTIES TIMEOUT 600 LABELS "unit;cli")
+add_test(NAME cli_crg_contract
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/crg_cli_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_crg_contract PROPERTIES TIMEOUT 600 LABELS "unit;cli")
 add_test(NAME cli_pop_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/pop_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_pop_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli")

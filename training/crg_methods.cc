@@ -596,14 +596,48 @@ std::string Fmt(const char* f, double a, double b = 0, double c = 0, double d = 
   return buf;
 }
 
-// A population member's actor snapshots.
+// A population member's actor snapshots and the returns they were picked by.
 struct Snapshots {
   std::map<std::string, nn::Tensor> init, mid, final;
+  json picked;  // {"r_max", "init": {"steps", "return"}, "mid": …, "final": …}
 };
 
+// A snapshot taken before an update with the mean return of the episodes it just played.
+struct Logged {
+  int64_t steps;
+  double ret;
+  std::map<std::string, nn::Tensor> actor;
+};
+
+// Init / mid / final as §2.2.1 picks them: r_max the best logged return; for the targets 0,
+// ½·r_max and r_max the logged snapshot closest in return (ties: the earliest for init and mid,
+// the latest for final).
+void PickByReturn(const std::vector<Logged>& log, Snapshots& s) {
+  GOAT_CHECK(!log.empty(), "PickByReturn: nothing logged");
+  double r_max = 0;
+  for (const Logged& l : log) r_max = std::max(r_max, l.ret);
+  auto closest = [&](double target, bool latest) {
+    size_t best = 0;
+    double bd = 1e300;
+    for (size_t i = 0; i < log.size(); ++i) {
+      const double d = std::fabs(log[i].ret - target);
+      if (d < bd || (latest && d <= bd)) bd = d, best = i;
+    }
+    return best;
+  };
+  const size_t i0 = closest(0, false), i1 = closest(0.5 * r_max, false), i2 = closest(r_max, true);
+  s.init = log[i0].actor;
+  s.mid = log[i1].actor;
+  s.final = log[i2].actor;
+  auto at = [&](size_t i) { return json{{"steps", log[i].steps}, {"return", log[i].ret}}; };
+  s.picked = {{"r_max", r_max}, {"init", at(i0)}, {"mid", at(i1)}, {"final", at(i2)}};
+}
+
 // Trains N feed-forward members by self-play in round robin, with the MEP bonus when alpha > 0
-// (p̄ over all N pre-update members, added to the PPO reward only). Returns each member's init /
-// mid / final actor and its final self-play return (without bonus).
+// (p̄ over all N pre-update members, added to the PPO reward only). Every 10th iteration of a
+// member logs its snapshot with the (bonus-free) return of the episodes it played; init / mid /
+// final are picked from those by return (§2.2.1). Also returns each picked final's self-play
+// return.
 std::vector<Snapshots> TrainCrgPopulation(const CrgOptions& o, int N, double alpha, uint64_t seed, const Log& log,
                                           const std::string& name, std::vector<double>* final_return) {
   std::vector<std::unique_ptr<CrgLearner>> L;
@@ -612,9 +646,8 @@ std::vector<Snapshots> TrainCrgPopulation(const CrgOptions& o, int N, double alp
     L.push_back(std::make_unique<CrgLearner>(o, false, seed * 1000 + i + 1));
     P.push_back(std::make_unique<CrgNetPlayer>(L[i]->actor()));
   }
-  std::vector<Snapshots> snaps(N);
-  for (int i = 0; i < N; ++i) snaps[i].init = L[i]->ActorState();
-  std::vector<int64_t> steps(N, 0);
+  std::vector<std::vector<Logged>> logged(N);
+  std::vector<int64_t> steps(N, 0), iters(N, 0);
   std::vector<double> recent(N, 0.0);
   Rng rng(seed * 7919 + 17);
   bool any = true;
@@ -626,6 +659,8 @@ std::vector<Snapshots> TrainCrgPopulation(const CrgOptions& o, int N, double alp
       CrgBatch b;
       const auto ret = PlayCrgEpisodes(o.envs, [&](int, int) { return P[j].get(); }, [](int, int) { return true; }, &b,
                                        nullptr, rng);
+      const double mean_ret = std::accumulate(ret.begin(), ret.end(), 0.0) / ret.size();
+      if (iters[j]++ % 10 == 0) logged[j].push_back({steps[j], mean_ret, L[j]->ActorState()});
       const int64_t env_steps = b.Valid() / 2;
       if (alpha > 0) {
         std::vector<CrgNet*> members;
@@ -633,18 +668,24 @@ std::vector<Snapshots> TrainCrgPopulation(const CrgOptions& o, int N, double alp
         AddMepBonus(members, alpha, b);
       }
       L[j]->Update(b);
-      const bool crossed = steps[j] < o.member_steps / 2 && steps[j] + env_steps >= o.member_steps / 2;
       steps[j] += env_steps;
-      if (crossed) snaps[j].mid = L[j]->ActorState();
-      recent[j] = 0.9 * recent[j] + 0.1 * std::accumulate(ret.begin(), ret.end(), 0.0) / ret.size();
+      recent[j] = k == 0 ? mean_ret : 0.9 * recent[j] + 0.1 * mean_ret;
       if (k % 200 == 0 || steps[j] >= o.member_steps)
-        if (steps[j] >= o.member_steps || k % 200 == 0)
-          log(name + " member " + std::to_string(j) + Fmt(": %.0f steps, self-play return (EMA) %.3f\n", steps[j], recent[j]));
+        log(name + " member " + std::to_string(j) + Fmt(": %.0f steps, self-play return (EMA) %.3f\n", steps[j], recent[j]));
     }
   }
+  std::vector<Snapshots> snaps(N);
   for (int i = 0; i < N; ++i) {
-    snaps[i].final = L[i]->ActorState();
-    if (snaps[i].mid.empty()) snaps[i].mid = snaps[i].final;
+    // The last actor, with the return of a fresh evaluation, is a candidate too.
+    double sum = 0;
+    for (int r = 0; r < 2; ++r) {
+      const auto ret = PlayCrgEpisodes(o.envs, [&](int, int) { return P[i].get(); }, [](int, int) { return false; },
+                                       nullptr, nullptr, rng);
+      sum += std::accumulate(ret.begin(), ret.end(), 0.0) / ret.size();
+    }
+    logged[i].push_back({steps[i], sum / 2, L[i]->ActorState()});
+    PickByReturn(logged[i], snaps[i]);
+    L[i]->actor().LoadState(snaps[i].final);
   }
   if (final_return) {
     final_return->assign(N, 0.0);
@@ -816,9 +857,17 @@ VaeBundle TrainCrgVae(const CrgOptions& o, Pool& train_pool, Pool& test_pool, ui
   VaeBundle out;
   out.vae = std::make_unique<CrgVae>(o, seed + 1);
   CrgVae& vae = *out.vae;
-  std::map<std::string, nn::Tensor> best;
-  int best_epoch = -1;
-  double best_ll = -1e300;
+  // Per κ (§2.4.3): the epoch with the best validation LL among those with validation KL < κ; and
+  // the lowest-KL epoch, the fallback when no epoch is under the chosen κ.
+  const std::vector<double> kappas = {0.1, 0.2, 0.3, 0.5, 0.7, 1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100};
+  struct Best {
+    double ll = -1e300, kl = 0;
+    int epoch = -1;
+  };
+  std::vector<Best> per(kappas.size());
+  std::map<std::string, nn::Tensor> chosen, lowest_kl;
+  int chosen_epoch = -1, lowest_epoch = -1;
+  double chosen_ll = -1e300, lowest = 1e300;
   json curve = json::array();
   for (int e = 0; e < o.vae_epochs; ++e) {
     const double beta = 0.01 + (static_cast<double>(e) / o.vae_epochs) * (1.0 - 0.01);
@@ -837,20 +886,32 @@ VaeBundle TrainCrgVae(const CrgOptions& o, Pool& train_pool, Pool& test_pool, ui
       line["test_accuracy"] = t.accuracy;
     }
     curve.push_back(line);
-    if (v.kl < o.vae_kappa && v.ll > best_ll) best_ll = v.ll, best_epoch = e, best = vae.State();
+    for (size_t k = 0; k < kappas.size(); ++k)
+      if (v.kl < kappas[k] && v.ll > per[k].ll) per[k] = {v.ll, v.kl, e};
+    if (v.kl < o.vae_kappa && v.ll > chosen_ll) chosen_ll = v.ll, chosen_epoch = e, chosen = vae.State();
+    if (v.kl < lowest) lowest = v.kl, lowest_epoch = e, lowest_kl = vae.State();
     if (e % 10 == 0 || e + 1 == o.vae_epochs)
       log(Fmt("CRG VAE epoch %.0f: train loss %.3f, val LL %.3f, val KL %.3f", e, loss / std::max(batches, 1), v.ll, v.kl) +
           Fmt(", val accuracy %.3f\n", v.accuracy));
   }
-  if (best_epoch < 0) {
-    log(Fmt("CRG VAE: no epoch had validation KL < %.2f; keeping the last\n", o.vae_kappa));
-    best_epoch = o.vae_epochs - 1;
+  json selection = json::object();
+  for (size_t k = 0; k < kappas.size(); ++k)
+    if (per[k].epoch >= 0) {
+      char key[16];
+      std::snprintf(key, sizeof key, "%g", kappas[k]);
+      selection[key] = {{"epoch", per[k].epoch}, {"val_ll", per[k].ll}, {"val_kl", per[k].kl}};
+    }
+  int best_epoch = chosen_epoch;
+  if (chosen_epoch < 0) {
+    log(Fmt("CRG VAE: no epoch had validation KL < %.2f; keeping the lowest-KL epoch %.0f\n", o.vae_kappa, lowest_epoch));
+    best_epoch = lowest_epoch;
+    vae.LoadState(lowest_kl);
   } else {
-    vae.LoadState(best);
+    vae.LoadState(chosen);
   }
   const CrgVae::Stats v = VaeEvaluate(vae, val, rng), t = VaeEvaluate(vae, test, rng);
   out.info = {{"episodes", {{"train", train.size()}, {"validation", val.size()}, {"test", test.size()}}},
-              {"kappa", o.vae_kappa}, {"selected_epoch", best_epoch},
+              {"kappa", o.vae_kappa}, {"selected_epoch", best_epoch}, {"selection", selection},
               {"validation", {{"ll", v.ll}, {"kl", v.kl}, {"accuracy", v.accuracy}}},
               {"test", {{"ll", t.ll}, {"accuracy", t.accuracy}}},
               {"marginal_baseline", {{"validation_ll", base_ll}, {"validation_accuracy", base_acc}}},
@@ -885,11 +946,12 @@ json VaeChecks(const CrgOptions& o, CrgVae& vae, Pool& train_pool, Rng& rng) {
   return j;
 }
 
-// One cooperator run. Partners: "fcp"/"mep" a pool; "gamma" prior latents; "goat"/"minimax" the
-// adversary's latents.
+// One cooperator run. Partners: "sp" itself (both seats' samples; the budget counts env steps);
+// "fcp"/"mep" a pool; "gamma" prior latents; "goat"/"minimax" the adversary's latents.
 json TrainCrgCooperator(const CrgOptions& o, const std::string& method, int seed, Pool* pool, CrgVae* vae,
                         std::map<std::string, nn::Tensor>* actor_state, const Log& log) {
-  const uint64_t s = std::hash<std::string>{}(method) % 100000 * 131 + static_cast<uint64_t>(seed);
+  static const std::map<std::string, uint64_t> kMethodSeed = {{"sp", 1}, {"fcp", 2}, {"mep", 3}, {"gamma", 4}, {"goat", 5}, {"minimax", 6}};
+  const uint64_t s = kMethodSeed.at(method) * 100003 + static_cast<uint64_t>(seed);
   CrgLearner learner(o, true, s);
   CrgNetPlayer me(learner.actor());
   Rng rng(s * 31 + 7), fresh(s * 31 + 8);
@@ -900,9 +962,10 @@ json TrainCrgCooperator(const CrgOptions& o, const std::string& method, int seed
   if (latent) {
     GOAT_CHECK(vae, "latent cooperator without a VAE");
     decoded = std::make_unique<CrgNetPlayer>(vae->decoder(), vae->z_dim());
-  } else {
+  } else if (method != "sp") {
     GOAT_CHECK(pool && pool->size() > 0, "population cooperator without a pool");
   }
+  const bool self_play = method == "sp";
   if (method == "goat" || method == "minimax") {
     AdversaryOptions ao;
     ao.objective = method == "goat" ? "regret" : "minimax";
@@ -925,7 +988,8 @@ json TrainCrgCooperator(const CrgOptions& o, const std::string& method, int seed
     std::vector<int> member(o.envs, 0);
     std::vector<std::vector<float>> z, eps;
     std::vector<double> j_sp;
-    if (!latent) {
+    if (self_play) {
+    } else if (!latent) {
       for (int& m : member) m = static_cast<int>(rng.Below(static_cast<uint32_t>(pool->size())));
     } else if (method == "gamma") {
       z = PriorSample(o.envs, vae->z_dim(), rng);
@@ -955,11 +1019,11 @@ json TrainCrgCooperator(const CrgOptions& o, const std::string& method, int seed
     const auto j_xp = PlayCrgEpisodes(
         o.envs,
         [&](int e, int seat) -> CrgPlayer* {
-          if (seat == e % 2) return &me;
+          if (self_play || seat == e % 2) return &me;
           return latent ? static_cast<CrgPlayer*>(decoded.get()) : pool->players[member[e]].get();
         },
-        [](int e, int seat) { return seat == e % 2; }, &b, nullptr, rng);
-    steps += b.Valid();
+        [&](int e, int seat) { return self_play || seat == e % 2; }, &b, nullptr, rng);
+    steps += self_play ? b.Valid() / 2 : b.Valid();
     if (adv) {
       std::vector<double> a;
       if (method == "goat") {
@@ -1018,8 +1082,29 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
   for (const std::string& m : o.methods)
     if (m != "sp" && m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax")
       throw InputError("unknown CRG method '" + m + "' (sp, fcp, mep, gamma, goat, minimax)");
-  if (o.sp_seeds - o.sp_held_out < std::max(1, o.seeds) || o.sp_held_out < 1)
-    throw InputError("CRG: need at least `seeds` SP pool seeds and one held-out seed");
+  if (o.sp_seeds - o.sp_held_out < 1 || o.sp_held_out < 1)
+    throw InputError("CRG: need at least one SP pool seed and one held-out seed");
+  // Everything but the seed count and the method list must match what the directory was made with.
+  const json fingerprint = {{"members", o.members}, {"sp_seeds", o.sp_seeds}, {"sp_held_out", o.sp_held_out},
+                            {"member_steps", o.member_steps}, {"coop_steps", o.coop_steps}, {"envs", o.envs},
+                            {"ppo_epochs", o.ppo_epochs}, {"hidden", o.hidden}, {"lr", o.lr},
+                            {"entropy_coef", o.entropy_coef}, {"gamma", o.gamma}, {"lambda", o.lambda},
+                            {"clip", o.clip}, {"max_grad_norm", o.max_grad_norm}, {"mep_alpha", o.mep_alpha},
+                            {"z_dim", o.z_dim}, {"vae_epochs", o.vae_epochs}, {"vae_batch", o.vae_batch},
+                            {"vae_episodes_per_pair", o.vae_episodes_per_pair}, {"vae_lr", o.vae_lr},
+                            {"vae_kappa", o.vae_kappa}, {"vae_val_fraction", o.vae_val_fraction},
+                            {"adversary_lr", o.adversary_lr}, {"kl_coef", o.kl_coef}, {"mean_clip", o.mean_clip},
+                            {"adversary_hidden", o.adversary_hidden}, {"eval_episodes", o.eval_episodes}};
+  const fs::path options_file = out / "crg.json";
+  if (fs::exists(options_file)) {
+    const json saved = json::parse(ReadAll(options_file.string()), nullptr, false);
+    if (saved.is_discarded() || saved != fingerprint)
+      throw InputError(out.string() + " holds a CRG reproduction with other settings (" + options_file.string() +
+                       "); use another --out");
+  } else {
+    fs::create_directories(out);
+    WriteAtomic(options_file, fingerprint.dump(1) + "\n");
+  }
   fs::create_directories(out / "pops");
   fs::create_directories(out / "coop");
   const auto t0 = std::chrono::steady_clock::now();
@@ -1039,7 +1124,8 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
       auto snaps = TrainCrgPopulation(o, 1, 0.0, 100 + k, log, "sp" + std::to_string(k), &ret);
       SaveSnapshots(f, snaps);
       stage_time("sp" + std::to_string(k), s);
-      WriteAtomic(fj, json{{"self_play_final", ret[0]}, {"seconds", timing["sp" + std::to_string(k)]}}.dump() + "\n");
+      WriteAtomic(fj, json{{"self_play_final", ret[0]}, {"picked", snaps[0].picked},
+                           {"seconds", timing["sp" + std::to_string(k)]}}.dump() + "\n");
     }
     sp[k] = LoadSnapshots(f);
     pops["sp" + std::to_string(k)] = ReadJsonFile(fj);
@@ -1053,7 +1139,9 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
       auto snaps = TrainCrgPopulation(o, o.members, o.mep_alpha, 7, log, "mep", &ret);
       SaveSnapshots(f, snaps);
       stage_time("mep", s);
-      WriteAtomic(fj, json{{"self_play_final", ret}, {"seconds", timing["mep"]}}.dump() + "\n");
+      json picked = json::array();
+      for (const Snapshots& m : snaps) picked.push_back(m.picked);
+      WriteAtomic(fj, json{{"self_play_final", ret}, {"picked", picked}, {"seconds", timing["mep"]}}.dump() + "\n");
     }
     mep = LoadSnapshots(f);
     pops["mep"] = ReadJsonFile(fj);
@@ -1098,7 +1186,7 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
     std::vector<double> avg, per_sum(11, 0.0);
     std::vector<std::vector<double>> per_seed;
     json runs = json::array();
-    const int n = m == "minimax" ? 1 : o.seeds;
+    const int n = o.seeds;
     for (int k = 1; k <= n; ++k) {
       const fs::path dir = out / "coop" / m / ("seed" + std::to_string(k));
       const fs::path fj = dir / "result.json";
@@ -1106,12 +1194,7 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
         fs::create_directories(dir);
         const auto s = std::chrono::steady_clock::now();
         json r;
-        if (m == "sp") {
-          auto net = ActorFrom(o, sp[k - 1][0].final, false);
-          CrgNetPlayer p(*net);
-          r = ScoreLearner(o, p, &held_out_eval, 1000 + k);
-          r["source"] = "SP seed " + std::to_string(k - 1) + " final";
-        } else {
+        {
           std::map<std::string, nn::Tensor> actor;
           r = TrainCrgCooperator(o, m, k, m == "fcp" ? &fcp_pool : m == "mep" ? &mep_pool : nullptr, vae.get(), &actor, log);
           nn::WriteSafetensors((dir / "actor.safetensors").string(), actor);

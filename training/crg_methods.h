@@ -1,13 +1,16 @@
 // Every method of the paper on the Cooperative Reaching Game (algorithms §3.2), under the project's
 // protocol of §3.2.3 (the paper and the public code give none):
 //   populations   MEP (N feed-forward members, α·(−log p̄) on the pre-update members, round robin)
-//                 and SP seeds (the last `sp_held_out` kept out of every pool), each member's
-//                 init / mid / final actors kept;
-//   SP            an SP seed's final actor as the learner;
+//                 and SP seeds (the last `sp_held_out` kept out of every pool); each member's
+//                 init / mid / final actors picked by self-play return as §2.2.1 does (closest to 0,
+//                 ½·r_max, r_max among snapshots logged every 10 iterations);
+//   SP            a recurrent learner (the cooperators' network) in self-play, both seats' samples,
+//                 the cooperators' step budget in env steps;
 //   FCP, MEP      a recurrent cooperator trained against the SP (FCP) or MEP pool, one member per
 //                 environment and episode, drawn uniformly;
 //   VAE           encoder / decoder (MLP 64-64, side MLP, fuse, GRU 64), whole episodes as masked
-//                 chunks, z_dim 8, β 0.01 → 1, κ selection on validation log-likelihood;
+//                 chunks, z_dim 8, β 0.01 → 1; per κ the best validation log-likelihood under the KL
+//                 threshold (all κ recorded, vae_kappa used; none under it: the lowest-KL epoch);
 //   GAMMA         the cooperator against decoded partners, z ~ N(0, I) per environment and episode;
 //   GOAT          z' from training::Adversary maximising regret (the partner's self-play return −
 //                 its cross-play return with the cooperator, standardised), one Adam step per
@@ -40,7 +43,7 @@
 namespace goat::training {
 
 struct CrgOptions {
-  int seeds = 5;                 // cooperator seeds per method (and SP seeds scored as "sp")
+  int seeds = 5;                 // seeds per method
   int members = 8;               // MEP population
   int sp_seeds = 10, sp_held_out = 2;
   int64_t member_steps = 500000, coop_steps = 2000000;
@@ -214,7 +217,8 @@ class CrgVae {
 // ---- goat reproduce crg --------------------------------------------------------------------------
 
 // Runs every method (resumable: each population, the VAE and each cooperator run is kept under
-// out/ once finished and not redone) and returns results.json's content:
+// out/ once finished and not redone; out/crg.json records the settings, and a directory made with
+// other settings is refused) and returns results.json's content:
 // {"methods": {"<m>": {"average_score", "se", "seeds": [...], "per_heuristic": [11], ...}}, ...}.
 nlohmann::json ReproduceCrg(const std::filesystem::path& out, const CrgOptions& o,
                             const std::function<void(const std::string&)>& log);

@@ -149,6 +149,47 @@ TEST(CrgEpisodes, RecordsPlayedStepsAndTheirRewards) {
   EXPECT_EQ(EvaluateCrgWithHeuristic(left, 3, 50, 10, rng), 0.0);
 }
 
+// Padded steps (after an episode's end) take no part in the update: garbage in them leaves the
+// learner's parameters exactly as with zeros there.
+TEST(CrgLearner, PaddedStepsDoNotChangeTheUpdate) {
+  CrgOptions o = CrgOptions::Preset("smoke");
+  o.hidden = 8;
+  o.ppo_epochs = 3;
+  auto h = MakeHeuristicPlayer(11);
+  Rng rng(6);
+  CrgBatch b;
+  PlayCrgEpisodes(6, [&](int, int) { return h.get(); }, [](int, int) { return true; }, &b, nullptr, rng);
+  // Make the lengths differ: end sequence 0 after 3 steps with a reward.
+  for (int t = 3; t < b.T; ++t) b.valid[t * b.B] = 0, b.rewards[t * b.B] = 0;
+  b.rewards[2 * b.B] = 1;
+  CrgBatch junk = b;
+  for (int i = 0; i < b.T * b.B; ++i)
+    if (b.valid[i] == 0) {
+      junk.rewards[i] = 5.f;
+      junk.actions[i] = 3;
+      for (int k = 0; k < 4; ++k) junk.obs[4 * i + k] = 0.9f;
+    } else {
+      EXPECT_LT(b.actions[i], 5);
+    }
+  ASSERT_LT(b.Valid(), b.T * b.B) << "the batch needs padded steps";
+  for (int i = 0; i < b.T * b.B; ++i)
+    if (b.valid[i] == 0) {
+      b.rewards[i] = 0;
+      for (int k = 0; k < 4; ++k) b.obs[4 * i + k] = 0;
+    }
+  for (bool recurrent : {false, true}) {
+    CrgLearner a(o, recurrent, 3), c(o, recurrent, 3);
+    a.Update(b);
+    c.Update(junk);
+    auto sa = a.actor().State(), sc = c.actor().State();
+    for (const auto& [k, v] : sa)
+      for (int64_t i = 0; i < v.size(); ++i) ASSERT_EQ(v[i], sc[k][i]) << k << " recurrent " << recurrent;
+    auto ca = a.critic().State(), cc = c.critic().State();
+    for (const auto& [k, v] : ca)
+      for (int64_t i = 0; i < v.size(); ++i) ASSERT_EQ(v[i], cc[k][i]) << k << " recurrent " << recurrent;
+  }
+}
+
 TEST(CrgMep, BonusIsMinusLogOfTheMembersMeanProbability) {
   Rng rng(4);
   CrgNet m1(4, 0, 8, 5, false, 1.f), m2(4, 0, 8, 5, false, 1.f);
@@ -241,6 +282,11 @@ TEST(CrgSelfPlay, LearnsAConventionAndTheReproductionResumes) {
     EXPECT_EQ(v["seeds"].size(), static_cast<size_t>(o.seeds));
   }
   EXPECT_TRUE(r["methods"]["goat"]["runs"][0].contains("regret"));
+  // init / mid / final are picked by return: init near 0, final at the best logged return.
+  const nlohmann::json& picked = r["populations"]["sp0"]["picked"];
+  EXPECT_LE(picked["init"]["return"].get<double>(), picked["mid"]["return"].get<double>());
+  EXPECT_DOUBLE_EQ(picked["final"]["return"].get<double>(), picked["r_max"].get<double>());
+  EXPECT_LT(picked["init"]["steps"].get<int64_t>(), picked["final"]["steps"].get<int64_t>());
   EXPECT_TRUE(r["vae"].contains("marginal_baseline"));
   // A second call finds every stage finished: same results, nothing trained.
   std::string log2;
@@ -250,6 +296,9 @@ TEST(CrgSelfPlay, LearnsAConventionAndTheReproductionResumes) {
   CrgOptions bad = o;
   bad.methods = {"trajedi"};
   EXPECT_THROW(ReproduceCrg(dir, bad, [](const std::string&) {}), InputError);
+  CrgOptions other = o;
+  other.coop_steps += 1;  // other settings into the same directory are refused
+  EXPECT_THROW(ReproduceCrg(dir, other, [](const std::string&) {}), InputError);
   fs::remove_all(dir);
 }
 
