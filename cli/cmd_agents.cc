@@ -28,10 +28,12 @@ struct EvalArgs {
   std::string out, heatmap;
 };
 
-// A checkpoint directory's old_dynamics, if the spec is one.
+// A checkpoint's old_dynamics, if the spec names one (a directory or <algorithm>:<layout>:seed<k>).
 std::optional<bool> CheckpointOldDynamics(const std::string& spec) {
   namespace fs = std::filesystem;
-  const fs::path cfg = fs::path(spec) / "config.json";
+  const std::string dir = spec.find(':') != std::string::npos || fs::is_directory(spec) ? agents::CheckpointDir(spec) : "";
+  if (dir.empty()) return std::nullopt;
+  const fs::path cfg = fs::path(dir) / "config.json";
   if (!fs::is_regular_file(cfg)) return std::nullopt;
   nlohmann::json j = nlohmann::json::parse(std::ifstream(cfg), nullptr, false);
   if (j.is_discarded() || !j.contains("old_dynamics") || !j["old_dynamics"].is_boolean()) return std::nullopt;

@@ -68,7 +68,9 @@ for e in idx:
     assert set(ev["partners"]) == {"sp2_mid", "sp2_final", "greedy"}, ev
 PY
 GOAT_CHECKPOINTS="$work/ck" "$goat" eval --layout cramped_room --agents goat:cramped_room:seed1 --partners greedy \
-  --episodes 1 > /dev/null 2> "$work/eval.err" || fail "a bundled agent does not play: $(tail -3 "$work/eval.err")"
+  --episodes 1 > "$work/eval.out" 2> "$work/eval.err" || fail "a bundled agent does not play: $(tail -3 "$work/eval.err")"
+# …with the dynamics it was trained with (the registry name leads to the checkpoint's config).
+grep -q "(old dynamics)" "$work/eval.out" "$work/eval.err" || fail "a bundled agent was evaluated with new dynamics"
 # A gate the populations cannot pass: they train on once to the raised budget, the gate is
 # measured again and recorded as failed, and the pipeline goes on (here with one method).
 "$goat" reproduce overcooked --layout cramped_room --preset smoke --gate 1000 --gate-steps 56000 --methods fcp \
