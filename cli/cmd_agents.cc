@@ -31,7 +31,7 @@ struct EvalArgs {
 // A checkpoint's old_dynamics, if the spec names one (a directory or <algorithm>:<layout>:seed<k>).
 std::optional<bool> CheckpointOldDynamics(const std::string& spec) {
   namespace fs = std::filesystem;
-  const std::string dir = spec.find(':') != std::string::npos || fs::is_directory(spec) ? agents::CheckpointDir(spec) : "";
+  const std::string dir = agents::CheckpointDir(spec);
   if (dir.empty()) return std::nullopt;
   const fs::path cfg = fs::path(dir) / "config.json";
   if (!fs::is_regular_file(cfg)) return std::nullopt;

@@ -18,6 +18,7 @@
 #include "training/cmg_methods.h"
 #include "training/crg_methods.h"
 #include "training/pipeline.h"
+#include "training/run.h"
 
 namespace goat::cli {
 
@@ -77,11 +78,10 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
     for (const json& sd : it.value()["seeds"]) {
       const std::string seed = "seed" + std::to_string(sd["seed"].get<int>());
       const fs::path run = dir / "coop" / it.key() / seed;
-      std::string latest = ReadAll((run / "checkpoints" / "latest").string());
-      while (!latest.empty() && (latest.back() == '\n' || latest.back() == ' ')) latest.pop_back();
-      const fs::path src = run / "checkpoints" / latest;
-      if (latest.empty() || !fs::is_regular_file(src / "model.safetensors"))
+      const fs::path src = training::RunDirectory::Open(run).Latest();
+      if (src.empty() || !fs::is_regular_file(src / "model.safetensors"))
         throw InputError("--bundle: no final checkpoint in " + run.string());
+      const std::string latest = src.filename().string();
       const fs::path dst = root / layout / it.key() / seed;
       fs::create_directories(dst.parent_path());
       ReplaceDirectory(dst, [&](const std::string& tmp) {

@@ -988,9 +988,9 @@ json TrainCrgCooperator(const CrgOptions& o, const std::string& method, int seed
     std::vector<int> member(o.envs, 0);
     std::vector<std::vector<float>> z, eps;
     std::vector<double> j_sp;
-    if (self_play) {
-    } else if (!latent) {
-      for (int& m : member) m = static_cast<int>(rng.Below(static_cast<uint32_t>(pool->size())));
+    if (!latent) {  // self-play needs no partner draw
+      if (!self_play)
+        for (int& m : member) m = static_cast<int>(rng.Below(static_cast<uint32_t>(pool->size())));
     } else if (method == "gamma") {
       z = PriorSample(o.envs, vae->z_dim(), rng);
     } else {
@@ -1193,15 +1193,13 @@ json ReproduceCrg(const fs::path& out, const CrgOptions& o, const Log& log) {
       if (!fs::exists(fj)) {
         fs::create_directories(dir);
         const auto s = std::chrono::steady_clock::now();
-        json r;
-        {
-          std::map<std::string, nn::Tensor> actor;
-          r = TrainCrgCooperator(o, m, k, m == "fcp" ? &fcp_pool : m == "mep" ? &mep_pool : nullptr, vae.get(), &actor, log);
-          nn::WriteSafetensors((dir / "actor.safetensors").string(), actor);
-          auto net = ActorFrom(o, actor, true);
-          CrgNetPlayer p(*net);
-          r.update(ScoreLearner(o, p, &held_out_eval, 1000 + k));
-        }
+        std::map<std::string, nn::Tensor> actor;
+        json r = TrainCrgCooperator(o, m, k, m == "fcp" ? &fcp_pool : m == "mep" ? &mep_pool : nullptr, vae.get(),
+                                    &actor, log);
+        nn::WriteSafetensors((dir / "actor.safetensors").string(), actor);
+        auto net = ActorFrom(o, actor, true);
+        CrgNetPlayer p(*net);
+        r.update(ScoreLearner(o, p, &held_out_eval, 1000 + k));
         r["seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - s).count();
         WriteAtomic(fj, r.dump() + "\n");
         log("CRG " + m + " seed " + std::to_string(k) + Fmt(": 11-heuristic average %.3f\n", r["average_score"].get<double>()));

@@ -391,7 +391,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     return json{{"selection", TrainVae(vae_dir, vo)}};
   });
   // BC proxies (bcrl): bc_train on the first half of each human game, bc_test on the second.
-  const bool bcrl = std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end();
+  const bool bcrl = uses({"bcrl"});
   const fs::path bc_train = dir / "bc" / "train" / "checkpoints" / "best", bc_test = dir / "bc" / "test" / "checkpoints" / "best";
   if (bcrl) {
     if (plan.human_data.empty()) throw InputError("bcrl needs human games of the layout (--human-data)");
