@@ -218,11 +218,18 @@ Runner RegisterAgents(CLI::App& app) {
   p->add_option("--seed", play->seed, "game seed (server-side agents)");
   p->add_option("--agent-seed", play->agent_seed, "the bot agent's own random seed");
   p->add_option("--games", play->games, "games to play in a row (default 1)")->check(CLI::Range(1, 1000000));
-  p->add_option("--token", play->token, "bot token, if the server requires one");
+  auto token_file = std::make_shared<std::string>("data/bot_token");
+  p->add_option("--token", play->token, "the server's bot token (default: read from --token-file)");
+  p->add_option("--token-file", *token_file,
+                "file holding the bot token (default data/bot_token, where `goat serve` writes it)");
   p->add_flag("--record", play->record, "ask the server to save the game as a replay");
   p->add_flag("--json", *play_json, "one JSON object per game on stdout");
-  return [sub, p, play, play_json] {
+  return [sub, p, play, play_json, token_file] {
     if (p->parsed()) {
+      if (play->token.empty() && !token_file->empty()) {
+        std::ifstream in(*token_file);
+        std::getline(in, play->token);
+      }
       if (!*play_json)
         play->on_game_id = [](const std::string& id) {
           std::fprintf(stderr, "game %s\n", id.c_str());

@@ -15,6 +15,7 @@
 #include "agents/checkpoint.h"
 #include "cli/commands.h"
 #include "game/check.h"
+#include "server/core/limits.h"
 #include "server/core/lobby.h"
 #include "server/net/load.h"
 #include "server/net/server.h"
@@ -82,15 +83,17 @@ int RunBenchServer(const ServerBenchArgs& a) {
     // The clients' process: wait for the port, run the load, report.
     close(to_child[1]);
     close(to_parent[0]);
-    // "PORT\nAGENT": the agent name is known only once the parent has made the checkpoint.
+    // "PORT\nTOKEN\nAGENT": the agent name is known only once the parent has made the checkpoint.
     std::string msg = ReadAll(to_child[0]);
     const size_t nl = msg.find('\n');
-    if (msg.empty() || nl == std::string::npos) _exit(3);
+    const size_t nl2 = nl == std::string::npos ? nl : msg.find('\n', nl + 1);
+    if (msg.empty() || nl2 == std::string::npos) _exit(3);
     server::LoadOptions lo;
     lo.port = std::stoi(msg.substr(0, nl));
+    lo.token = msg.substr(nl + 1, nl2 - nl - 1);
     lo.clients = a.games;
     lo.layout = a.layout;
-    lo.partner = msg.substr(nl + 1);
+    lo.partner = msg.substr(nl2 + 1);
     lo.horizon = horizon;
     lo.tick_ms = a.tick_ms;
     lo.connects_per_s = a.connects_per_s;
@@ -114,6 +117,9 @@ int RunBenchServer(const ServerBenchArgs& a) {
   c.max_connections = a.games + 64;
   c.max_connections_per_ip = a.games + 64;
   c.record_free_play = false;
+  c.bot_token = server::RandomHex128();
+  c.max_games_per_ip = a.games + 16;
+  c.max_horizon = std::max(c.max_horizon, horizon);
   c.replays_dir = (fs::temp_directory_path() / "goat-bench-replays").string();
   std::string agent_name = a.agent;
   std::string tmp_ckpt;
@@ -140,7 +146,7 @@ int RunBenchServer(const ServerBenchArgs& a) {
   c.layouts = {{a.layout, true}};
   server::Server s(c);
   const int port = s.Start();
-  WriteAll(to_child[1], std::to_string(port) + "\n" + agent_name);
+  WriteAll(to_child[1], std::to_string(port) + "\n" + c.bot_token + "\n" + agent_name);
   close(to_child[1]);
 
   server::Metrics& m = s.metrics();

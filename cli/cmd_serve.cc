@@ -4,6 +4,7 @@
 
 #include "cli/commands.h"
 #include "server/core/config.h"
+#include "server/core/log.h"
 #include "server/net/server.h"
 
 namespace goat::cli {
@@ -16,6 +17,8 @@ struct ServeArgs {
   std::string static_dir;
   std::string replays_dir;
   int threads = -1;
+  std::string log_level;
+  std::string log_format;
 };
 }  // namespace
 
@@ -32,6 +35,10 @@ Runner RegisterServe(CLI::App& app) {
   sub->add_option("--static", args->static_dir, "browser client folder (default: web_static/)");
   sub->add_option("--replays", args->replays_dir, "where finished games are saved (default data/replays)");
   sub->add_option("--threads", args->threads, "I/O threads (default: one per core)")->check(CLI::Range(1, 256));
+  sub->add_option("--log-level", args->log_level, "debug, info (default), warn, error or off")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error", "off"}));
+  sub->add_option("--log-format", args->log_format, "text (default) or json: one JSON object per line")
+      ->check(CLI::IsMember({"text", "json"}));
   return [args] {
     server::ServerConfig c = args->config.empty() ? server::DefaultServerConfig()
                                                   : server::LoadServerConfig(args->config);
@@ -40,6 +47,10 @@ Runner RegisterServe(CLI::App& app) {
     if (!args->static_dir.empty()) c.static_dir = args->static_dir;
     if (!args->replays_dir.empty()) c.replays_dir = args->replays_dir;
     if (args->threads > 0) c.threads = args->threads;
+    if (!args->log_level.empty()) c.log_level = args->log_level;
+    if (!args->log_format.empty()) c.log_format = args->log_format;
+    server::log::Configure(c.log_level, c.log_format);
+    const std::string token_file = server::EnsureBotToken(c);
     server::Server s(c);
     int port = s.Start();
     std::fprintf(stderr,
@@ -48,6 +59,9 @@ Runner RegisterServe(CLI::App& app) {
                  c.host.c_str(), port, c.host.c_str(), port,
                  server::FindStaticDir(c.static_dir).c_str(), c.replays_dir.c_str(),
                  c.layouts.size(), c.agents.size());
+    if (!token_file.empty())
+      std::fprintf(stderr, "goat serve: bots authenticate with the token in %s (goat agents play reads it)\n",
+                   token_file.c_str());
     s.Wait(/*handle_signals=*/true);
     std::fprintf(stderr, "goat serve: stopped (%llu games played)\n",
                  static_cast<unsigned long long>(s.metrics().games_finished.load()));

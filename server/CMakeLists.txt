@@ -1,15 +1,18 @@
+find_package(spdlog REQUIRED)  # Debian libspdlog-dev (1.10, with libfmt-dev)
 # server/core: games, tick loop, lobby, protocol, replays — no sockets (unit-tested with a fake
 # clock). server/net: Boost.Beast HTTP + WebSocket. server/render: OpenCV replays and videos.
 goat_add_library(goat_server_core
   SOURCES
     core/protocol.cc
+    core/limits.cc
+    core/log.cc
     core/metrics.cc
     core/game.cc
     core/config.cc
     core/replay.cc
     core/lobby.cc
     core/session.cc
-  DEPS goat_agents goat_game nlohmann_json::nlohmann_json Threads::Threads)
+  DEPS goat_agents goat_game nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 target_compile_definitions(goat_server_core PRIVATE
   GOAT_DEFAULT_STATIC_DIR="${PROJECT_SOURCE_DIR}/web_static")
 

@@ -7,7 +7,12 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include "agents/agent.h"
+#include "server/core/limits.h"
 #include "game/check.h"
 #include "game/overcooked.h"
 
@@ -90,6 +95,7 @@ ServerConfig DefaultServerConfig() {
     c.agents.insert(c.agents.end(), found.begin(), found.end());
   }
   if (const char* t = std::getenv("GOAT_ADMIN_TOKEN"); t && *t) c.admin_token = t;
+  if (const char* t = std::getenv("GOAT_BOT_TOKEN"); t && *t) c.bot_token = t;
   return c;
 }
 
@@ -109,6 +115,41 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.bots = Bool(v, source, k);
     } else if (k == "bot_token") {
       c.bot_token = Str(v, source, k);
+    } else if (k == "bot_token_file") {
+      c.bot_token_file = Str(v, source, k);
+    } else if (k == "min_tick_ms") {
+      c.min_tick_ms = Int(v, source, k, 50, 2000);
+    } else if (k == "max_tick_ms") {
+      c.max_tick_ms = Int(v, source, k, 50, 2000);
+    } else if (k == "max_horizon") {
+      c.max_horizon = Int(v, source, k, 1, 100000);
+    } else if (k == "max_games_per_ip") {
+      c.max_games_per_ip = Int(v, source, k, 1, 100000);
+    } else if (k == "max_steps_per_s_per_ip") {
+      c.max_steps_per_s_per_ip = Int(v, source, k, 1, 10000000);
+    } else if (k == "hello_timeout_ms") {
+      c.hello_timeout_ms = Int(v, source, k, 100, 600000);
+    } else if (k == "open_seat_timeout_s") {
+      c.open_seat_timeout_s = Int(v, source, k, 1, 86400);
+    } else if (k == "http_timeout_ms") {
+      c.http_timeout_ms = Int(v, source, k, 100, 600000);
+    } else if (k == "trusted_proxies" || k == "allowed_origins") {
+      if (!v.is_array()) Fail(source, k, "must be a list of strings");
+      std::vector<std::string> list;
+      for (const auto& x : v) list.push_back(Str(x, source, k));
+      (k == "trusted_proxies" ? c.trusted_proxies : c.allowed_origins) = list;
+    } else if (k == "record_bot_games") {
+      c.record_bot_games = Bool(v, source, k);
+    } else if (k == "replays_quota_mb") {
+      c.replays_quota_mb = Int(v, source, k, 0, 100000000);
+    } else if (k == "log_level") {
+      c.log_level = Str(v, source, k);
+      if (c.log_level != "debug" && c.log_level != "info" && c.log_level != "warn" &&
+          c.log_level != "error" && c.log_level != "off")
+        Fail(source, k, "must be one of debug, info, warn, error, off");
+    } else if (k == "log_format") {
+      c.log_format = Str(v, source, k);
+      if (c.log_format != "text" && c.log_format != "json") Fail(source, k, "must be text or json");
     } else if (k == "tick_ms") {
       c.tick_ms = Int(v, source, k, 50, 2000);
     } else if (k == "horizon") {
@@ -198,12 +239,50 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
     } else {
       Fail(source, k,
            "unknown key (known: host, port, free_play, bots, bot_token, tick_ms, horizon, "
-           "countdown_ms, agent_grace_ms, lockstep_timeout_ms, max_games, max_connections, "
-           "max_connections_per_ip, threads, record_free_play, replays_dir, static_dir, layouts, "
-           "agents)");
+           "bot_token_file, min_tick_ms, max_tick_ms, max_horizon, countdown_ms, agent_grace_ms, "
+           "lockstep_timeout_ms, max_games, max_connections, max_connections_per_ip, "
+           "max_games_per_ip, max_steps_per_s_per_ip, hello_timeout_ms, open_seat_timeout_s, "
+           "http_timeout_ms, trusted_proxies, allowed_origins, threads, record_free_play, "
+           "record_bot_games, replays_quota_mb, replays_dir, static_dir, log_level, log_format, "
+           "layouts, agents)");
     }
   }
+  if (c.min_tick_ms > c.max_tick_ms) Fail(source, "min_tick_ms", "must not exceed max_tick_ms");
+  if (c.tick_ms < c.min_tick_ms || c.tick_ms > c.max_tick_ms)
+    Fail(source, "tick_ms", "must lie within min_tick_ms..max_tick_ms");
+  if (c.horizon > c.max_horizon) Fail(source, "horizon", "must not exceed max_horizon");
   return c;
+}
+
+std::string EnsureBotToken(ServerConfig& config) {
+  if (!config.bots || !config.bot_token.empty()) return "";
+  namespace fs = std::filesystem;
+  const std::string& path = config.bot_token_file;
+  if (path.empty()) throw InputError("bots are on but neither bot_token nor bot_token_file is set");
+  {
+    std::ifstream in(path);
+    std::string token;
+    if (in && std::getline(in, token) && token.size() >= 32) {
+      config.bot_token = token;
+      return path;
+    }
+  }
+  std::error_code ec;
+  if (fs::path(path).has_parent_path()) fs::create_directories(fs::path(path).parent_path(), ec);
+  const std::string token = RandomHex128();
+  const std::string tmp = path + ".tmp";
+  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0600);
+  const std::string line = token + "\n";
+  bool ok = fd >= 0 && ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) &&
+            ::fsync(fd) == 0;
+  if (fd >= 0) ::close(fd);
+  if (ok) {
+    fs::rename(tmp, path, ec);
+    ok = !ec;
+  }
+  if (!ok) throw InputError("cannot write the bot token file " + path);
+  config.bot_token = token;
+  return path;
 }
 
 ServerConfig LoadServerConfig(const std::string& path) {

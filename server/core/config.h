@@ -24,19 +24,39 @@ struct ServerConfig {
   int port = 8080;
   bool free_play = true;
   bool bots = true;
-  std::string bot_token;    // required from bots when non-empty
+  // Every bot must present this token. From the config, else $GOAT_BOT_TOKEN; when both are
+  // empty, `goat serve` makes a random one and writes it to bot_token_file (mode 0600).
+  std::string bot_token;
+  std::string bot_token_file = "data/bot_token";
   std::string admin_token;  // from $GOAT_ADMIN_TOKEN; admin/spectator features off when empty
-  int tick_ms = 150;
-  int horizon = 400;
+  int tick_ms = 150;    // default of a game
+  int horizon = 400;    // default of a game
+  // What a client may ask for in `create`: the server's bounds.
+  int min_tick_ms = 50;
+  int max_tick_ms = 2000;
+  int max_horizon = 2000;
   int countdown_ms = 3000;
   int agent_grace_ms = 20;
   int lockstep_timeout_ms = 10000;
   int max_games = 64;
   int max_connections = 512;
   int max_connections_per_ip = 16;
+  int max_games_per_ip = 4;          // concurrent games created from one address
+  int max_steps_per_s_per_ip = 4000;  // lockstep steps of one address's games, all together
+  int hello_timeout_ms = 5000;        // a WebSocket that says no hello in time is closed
+  int open_seat_timeout_s = 120;      // a game whose open seat nobody joins ends ("expired")
+  int http_timeout_ms = 5000;         // reading one HTTP request (headers and body), and keep-alive idle
+  std::vector<std::string> trusted_proxies;  // peers whose X-Forwarded-For names the client
+  // Origins a browser page may open /ws from; empty: http://127.0.0.1|localhost|[::1]:PORT and
+  // http://HOST:PORT of the bound address.
+  std::vector<std::string> allowed_origins;
   int threads = 0;  // 0: one per core
-  bool record_free_play = true;
+  bool record_free_play = true;  // games with a human seat
+  bool record_bot_games = false;  // games created by bots
+  int64_t replays_quota_mb = 1024;  // recording stops (logged) once the replay folder holds this
   std::string replays_dir = "data/replays";
+  std::string log_level = "info";   // debug | info | warn | error | off
+  std::string log_format = "text";  // text | json (one JSON object per line)
   std::string static_dir;  // default: the source tree's web_static/
   std::vector<LayoutOffer> layouts;
   std::vector<AgentOffer> agents;
@@ -53,5 +73,9 @@ ServerConfig DefaultServerConfig();
 // InputError naming the key.
 ServerConfig LoadServerConfig(const std::string& path);
 ServerConfig ParseServerConfig(const std::string& text, const std::string& source);
+// When bots are on and no bot token is configured: reads the token from bot_token_file, or
+// makes a random one (128 bits) and writes it there (mode 0600, folder created). Returns the
+// file's path, or "" when the config already had a token. Throws InputError if it cannot.
+std::string EnsureBotToken(ServerConfig& config);
 
 }  // namespace goat::server

@@ -7,6 +7,7 @@
 
 #include "game/action_json.h"
 #include "game/state_json.h"
+#include "server/core/log.h"
 #include "server/core/protocol.h"
 
 namespace goat::server {
@@ -252,6 +253,11 @@ void Game::Start(TimePoint now) {
     config_.metrics->games_started.fetch_add(1, std::memory_order_relaxed);
     config_.metrics->games_live.fetch_add(1, std::memory_order_relaxed);
   }
+  const std::string kinds = SeatKindsText();
+  log::Info("game_start", {{"game", config_.id}, {"layout", config_.layout->name()}, {"seats", kinds},
+                           {"sync", config_.lockstep ? "lockstep" : "realtime"},
+                           {"horizon", config_.horizon}, {"tick_ms", config_.tick_ms},
+                           {"recorded", config_.recorder != nullptr}});
   for (auto& v : viewers_) SendGameStart(v);
   BeginAgents();
 }
@@ -277,7 +283,7 @@ ActionOutcome Game::OnAction(const Viewer* viewer, int action, bool repeat,
     seat.lockstep_action = action;
     if (LockstepComplete()) {
       lockstep_timeouts_ = 0;
-      DoStep(now, 0);
+      LockstepStep(now);
     }
     return ActionOutcome::kQueued;
   }
@@ -297,6 +303,26 @@ ActionOutcome Game::OnAction(const Viewer* viewer, int action, bool repeat,
   return ActionOutcome::kQueued;
 }
 
+std::string Game::SeatKindsText() const {
+  static const char* kKinds[] = {"open", "human", "bot", "agent"};
+  std::string kinds;
+  for (const auto& s : seats_) kinds += (kinds.empty() ? "" : ",") + std::string(kKinds[static_cast<int>(s.kind)]);
+  return kinds;
+}
+
+void Game::LockstepStep(TimePoint now) {
+  if (config_.step_budget) {
+    if (auto wait = config_.step_budget->Take(now)) {
+      if (!budget_wait_ && config_.metrics)
+        config_.metrics->budget_waits.fetch_add(1, std::memory_order_relaxed);
+      budget_wait_ = *wait;
+      return;
+    }
+  }
+  budget_wait_.reset();
+  DoStep(now, 0);
+}
+
 bool Game::LockstepComplete() const {
   for (const auto& s : seats_)
     if ((s.kind == SeatKind::kBot || s.kind == SeatKind::kHuman) && !s.lockstep_action) return false;
@@ -304,17 +330,23 @@ bool Game::LockstepComplete() const {
 }
 
 std::optional<TimePoint> Game::NextWake() const {
+  if (phase_ == Phase::kWaiting) return config_.join_deadline;
   if (phase_ != Phase::kRunning) return std::nullopt;
   if (grace_until_) return grace_until_;
-  if (config_.lockstep && LockstepComplete()) return t0_;  // agents only: step at once
+  if (config_.lockstep && LockstepComplete()) return budget_wait_ ? *budget_wait_ : t0_;  // at once
   return next_tick_;
 }
 
 void Game::OnWake(TimePoint now) {
+  if (phase_ == Phase::kWaiting && config_.join_deadline && now >= *config_.join_deadline) {
+    Finish("expired", nullptr);
+    return;
+  }
   if (phase_ != Phase::kRunning) return;
   if (config_.lockstep) {
     if (LockstepComplete()) {
-      DoStep(now, 0);
+      if (budget_wait_ && now < *budget_wait_) return;
+      LockstepStep(now);
       return;
     }
     if (now < next_tick_) return;
@@ -376,12 +408,22 @@ void Game::DoStep(TimePoint now, double late_ms) {
   for (int i = 0; i < n; ++i) {
     if (missed[i]) {
       any_miss = true;
-      ++deadline_misses_;
+      if (deadline_misses_++ == 0)
+        log::Warn("agent_deadline_miss", {{"game", config_.id}, {"seat", i}, {"agent", seats_[i].agent_name},
+                                          {"t", state_.timestep}, {"note", "first of this game; STAY played"}});
       if (config_.metrics)
         config_.metrics->agent_deadline_misses.fetch_add(1, std::memory_order_relaxed);
     }
   }
   if (!config_.lockstep) {
+    if (late_ms > config_.tick_ms / 3.0) {
+      ++late_ticks_;
+      if (now - last_late_log_ >= std::chrono::seconds(10)) {  // at most one warning per 10 s
+        last_late_log_ = now;
+        log::Warn("tick_late", {{"game", config_.id}, {"late_ms", std::round(late_ms * 10) / 10},
+                                {"late_ticks_so_far", late_ticks_}});
+      }
+    }
     lateness_ms_.push_back(static_cast<float>(late_ms));
     if (config_.metrics) config_.metrics->tick_lateness.Add(late_ms);
     const auto tick = std::chrono::milliseconds(config_.tick_ms);
@@ -399,7 +441,7 @@ void Game::DoStep(TimePoint now, double late_ms) {
   const int steps_left = config_.horizon - state_.timestep;
   const double time_left = steps_left * config_.tick_ms / 1000.0;
 
-  if (config_.record) {
+  if (config_.recorder) {
     std::string line = "{\"state\":";
     ov::AppendStateJson(line, L, before, ov::StateFormat::kPackage);
     line += ",\"joint_action\":";
@@ -431,7 +473,7 @@ void Game::DoStep(TimePoint now, double late_ms) {
     line += ",\"horizon\":" + std::to_string(config_.horizon) +
             ",\"tick_ms\":" + std::to_string(config_.tick_ms) +
             ",\"seed\":" + std::to_string(config_.seed) + "}";
-    record_.push_back(std::move(line));
+    config_.recorder->Step(line);
   }
 
   std::string plain = "{\"type\":\"state\",\"game_id\":" + JsonString(config_.id) +
@@ -489,13 +531,29 @@ void Game::Finish(const std::string& reason, const Viewer* leaver) {
   };
   std::shared_ptr<const std::string> main = message(reason);
   std::shared_ptr<const std::string> partner;
+  std::vector<std::pair<std::shared_ptr<Viewer>, std::shared_ptr<const std::string>>> out;
   for (auto& v : viewers_) {
     if (reason == "left" && v.viewer.get() != leaver) {
       if (!partner) partner = message("partner_left");
-      v.viewer->Send(partner, true);
+      out.emplace_back(v.viewer, partner);
     } else {
-      v.viewer->Send(main, true);
+      out.emplace_back(v.viewer, main);
     }
+  }
+  const std::string kinds = SeatKindsText();
+  log::Info("game_end", {{"game", config_.id}, {"layout", config_.layout->name()}, {"seats", kinds},
+                         {"reason", reason}, {"steps", state_.timestep}, {"score", score_},
+                         {"recorded", config_.recorder != nullptr},
+                         {"deadline_misses", deadline_misses_}, {"late_ticks", late_ticks_}});
+  // game_over goes out only once the replay is durable (file and folder fsync'd).
+  auto send = [out = std::move(out)] {
+    for (const auto& [viewer, msg] : out) viewer->Send(msg, true);
+  };
+  if (config_.recorder) {
+    std::shared_ptr<Recorder> rec = std::move(config_.recorder);
+    rec->End(reason, state_.timestep, score_, std::move(send));
+  } else {
+    send();
   }
   if (config_.metrics && was_running) {
     config_.metrics->games_finished.fetch_add(1, std::memory_order_relaxed);

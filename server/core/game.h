@@ -17,7 +17,9 @@
 #include "agents/agent.h"
 #include "game/overcooked.h"
 #include "game/rng.h"
+#include "server/core/limits.h"
 #include "server/core/metrics.h"
+#include "server/core/replay.h"
 
 namespace goat::server {
 
@@ -58,9 +60,13 @@ struct GameConfig {
   int queue_capacity = 2;
   bool lockstep = false;
   uint64_t seed = 0;
-  bool record = false;
+  std::shared_ptr<Recorder> recorder;  // null: not recorded
   std::string trial_id;  // defaults to id
   Metrics* metrics = nullptr;  // optional, shared by every game of a server
+  // Lockstep steps take a token of this budget (the creator's address); null: unlimited.
+  std::shared_ptr<StepBudget> step_budget;
+  // A game still waiting for a player at this time ends with reason "expired".
+  std::optional<TimePoint> join_deadline;
 };
 
 enum class SeatKind { kOpen, kHuman, kBot, kAgent };
@@ -117,9 +123,7 @@ class Game {
   bool HasViewer(const Viewer* viewer) const;
   int num_viewers() const { return static_cast<int>(viewers_.size()); }
 
-  // Step records (JSON lines, overcooked_ai human-data schema plus extras), when recording.
-  const std::vector<std::string>& record() const { return record_; }
-  std::vector<std::string> TakeRecord() { return std::move(record_); }
+  bool recording() const { return config_.recorder != nullptr; }
   // Tick lateness of every realtime step so far, milliseconds.
   const std::vector<float>& lateness_ms() const { return lateness_ms_; }
   int deadline_misses() const { return deadline_misses_; }
@@ -150,6 +154,9 @@ class Game {
   void DoStep(TimePoint now, double late_ms);
   void BeginAgents();
   bool LockstepComplete() const;
+  // Steps a complete lockstep set now if the step budget allows, else waits for it.
+  void LockstepStep(TimePoint now);
+  std::string SeatKindsText() const;  // "human,agent"
   void Finish(const std::string& reason, const Viewer* leaver);
   ViewerEntry* FindViewer(const Viewer* v);
   const ViewerEntry* FindViewer(const Viewer* v) const;
@@ -168,7 +175,9 @@ class Game {
   std::optional<TimePoint> grace_until_;  // waiting for a late agent
   double pending_late_ms_ = 0;
   int lockstep_timeouts_ = 0;
-  std::vector<std::string> record_;
+  std::optional<TimePoint> budget_wait_;  // lockstep: the step budget's next token
+  int late_ticks_ = 0;                    // ticks later than a third of the tick
+  TimePoint last_late_log_{};
   std::vector<float> lateness_ms_;
   int deadline_misses_ = 0;
   int dropped_inputs_ = 0;

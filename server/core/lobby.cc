@@ -6,6 +6,7 @@
 #include <random>
 
 #include "game/check.h"
+#include "server/core/log.h"
 
 namespace goat::server {
 namespace ov = goat::overcooked;
@@ -16,18 +17,18 @@ Lobby::Lobby(ServerConfig config, HostFactory hosts, std::function<TimePoint()> 
       hosts_(std::move(hosts)),
       clock_(std::move(clock)),
       metrics_(metrics),
-      replays_(std::make_unique<ReplayWriter>(config_.replays_dir)),
-      id_rng_(std::random_device{}() ^ (static_cast<uint64_t>(std::random_device{}()) << 32)) {}
+      replays_(std::make_unique<ReplayStore>(
+          config_.replays_dir, static_cast<uint64_t>(config_.replays_quota_mb) << 20)),
+      id_rng_(std::random_device{}() ^ (static_cast<uint64_t>(std::random_device{}()) << 32)) {
+  replays_->Recover();
+}
 
 Lobby::~Lobby() = default;
 
 std::string Lobby::NewGameId() {
-  static const char* kHex = "0123456789abcdef";
   std::string id;
   do {
-    id = "g";
-    uint64_t x = id_rng_.Next();
-    for (int i = 0; i < 12; ++i) id += kHex[(x >> (4 * i)) & 15];
+    id = "g" + RandomHex128();
   } while (games_.count(id));
   return id;
 }
@@ -62,7 +63,8 @@ std::shared_ptr<const ov::Layout> Lobby::LayoutFor(const std::string& name,
 }
 
 Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewer>& creator,
-                             bool creator_is_bot, const std::string& player_id) {
+                             bool creator_is_bot, const std::string& player_id,
+                             const std::string& address) {
   Created out;
   auto fail = [&](ErrorCode code, std::string message) {
     out.error = ProtocolError{code, std::move(message), m.id};
@@ -74,8 +76,22 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     open += s.kind == SeatKindSpec::kOpen;
   }
   if (me > 1) return fail(ErrorCode::kBadMessage, "field 'seats': at most one seat of kind me");
-  if (m.lockstep && !creator_is_bot && me > 0)
-    return fail(ErrorCode::kNotAllowed, "lockstep games are for bots only (no human seat)");
+  if (m.lockstep && !creator_is_bot)
+    return fail(ErrorCode::kNotAllowed,
+                "lockstep games are for bots only (hello as a bot with the server's bot token)");
+  if (m.horizon && *m.horizon > config_.max_horizon)
+    return fail(ErrorCode::kBadMessage, "field 'horizon': at most " +
+                                            std::to_string(config_.max_horizon) + " on this server");
+  if (m.tick_ms && (*m.tick_ms < config_.min_tick_ms || *m.tick_ms > config_.max_tick_ms))
+    return fail(ErrorCode::kBadMessage, "field 'tick_ms': from " + std::to_string(config_.min_tick_ms) +
+                                            " to " + std::to_string(config_.max_tick_ms) +
+                                            " on this server");
+  const bool record = creator_is_bot ? config_.record_bot_games : config_.record_free_play;
+  if (m.record && *m.record != record)
+    return fail(ErrorCode::kNotAllowed,
+                std::string("field 'record': this server decides what is recorded, and ") +
+                    (creator_is_bot ? "bot games are " : "free-play games are ") +
+                    (record ? "recorded" : "not recorded"));
 
   std::vector<std::pair<std::string, std::unique_ptr<agents::Agent>>> made(m.seats.size());
   for (size_t i = 0; i < m.seats.size(); ++i) {
@@ -110,9 +126,19 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
   if (!layout) return fail(ErrorCode::kBadLayout, layout_error);
   if (layout->num_players() != 2)
     return fail(ErrorCode::kBadLayout, "layout '" + m.layout + "' is not a two-player layout");
-  if (static_cast<int>(games_.size()) >= config_.max_games)
+  if (static_cast<int>(games_.size()) >= config_.max_games) {
+    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
+    log::Warn("refused", {{"what", "game"}, {"why", "max_games"}, {"address", address}});
     return fail(ErrorCode::kCapacity, "the server is full (" + std::to_string(config_.max_games) +
                                           " games); try again shortly");
+  }
+  if (games_per_address_[address] >= config_.max_games_per_ip) {
+    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
+    log::Warn("refused", {{"what", "game"}, {"why", "max_games_per_ip"}, {"address", address}});
+    return fail(ErrorCode::kCapacity, "this address already has " +
+                                          std::to_string(config_.max_games_per_ip) +
+                                          " games running; finish one first");
+  }
 
   GameConfig gc;
   gc.id = NewGameId();
@@ -124,8 +150,26 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
   gc.lockstep_timeout_ms = config_.lockstep_timeout_ms;
   gc.lockstep = m.lockstep;
   gc.seed = m.seed.value_or(id_rng_.Next() >> 11);
-  gc.record = m.record.value_or(!creator_is_bot && config_.record_free_play);
   gc.metrics = metrics_;
+  if (m.lockstep) {
+    auto& weak = budgets_[address];
+    gc.step_budget = weak.lock();
+    if (!gc.step_budget) {
+      const double rate = config_.max_steps_per_s_per_ip;
+      gc.step_budget = std::make_shared<StepBudget>(rate, std::max(1.0, rate / 10));
+      weak = gc.step_budget;
+    }
+  }
+  if (open > 0)
+    gc.join_deadline = clock_() + std::chrono::seconds(config_.open_seat_timeout_s);
+  if (record) {
+    std::time_t wall = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&wall, &tm);
+    char stamp[32];
+    std::strftime(stamp, sizeof stamp, "%Y%m%dT%H%M%SZ", &tm);
+    gc.recorder = replays_->Open(std::string(stamp) + "_" + layout->name() + "_" + gc.id + ".jsonl");
+  }
   std::vector<SeatInit> seats(m.seats.size());
   Rng seeds(gc.seed);
   for (size_t i = 0; i < m.seats.size(); ++i) {
@@ -149,7 +193,9 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
   auto live = std::make_shared<LiveGame>();
   live->id = gc.id;
   live->layout = m.layout;
+  live->address = address;
   live->game = std::make_shared<Game>(std::move(gc), std::move(seats));
+  ++games_per_address_[address];
   if (me == 0) live->game->AddSpectator(creator);  // agent vs agent (or open seats): watch
   live->open_for_join = open > 0;
   std::weak_ptr<LiveGame> weak = live;
@@ -170,18 +216,15 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
 void Lobby::OnOver(const std::shared_ptr<LiveGame>& live) {
   live->over = true;
   live->host->Arm(std::nullopt);
-  Game& g = *live->game;
-  if (g.config().record && !g.record().empty()) {
-    std::time_t now = std::time(nullptr);
-    std::tm tm{};
-    gmtime_r(&now, &tm);
-    char stamp[32];
-    std::strftime(stamp, sizeof stamp, "%Y%m%dT%H%M%SZ", &tm);
-    replays_->Save(std::string(stamp) + "_" + g.layout().name() + "_" + g.id() + ".jsonl",
-                   g.TakeRecord());
-  }
+  if (live->game->over_reason() == "expired" && metrics_)
+    metrics_->games_expired.fetch_add(1, std::memory_order_relaxed);
   std::lock_guard<std::mutex> lock(mu_);
-  games_.erase(live->id);
+  if (games_.erase(live->id) > 0) {
+    auto it = games_per_address_.find(live->address);
+    if (it != games_per_address_.end() && --it->second <= 0) games_per_address_.erase(it);
+    for (auto b = budgets_.begin(); b != budgets_.end();)
+      b = b->second.expired() ? budgets_.erase(b) : std::next(b);
+  }
 }
 
 std::shared_ptr<LiveGame> Lobby::Find(const std::string& id) const {

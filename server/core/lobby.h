@@ -40,6 +40,7 @@ struct LiveGame {
   std::atomic<bool> over{false};
   bool open_for_join = false;  // has open seats (read under the lobby mutex)
   std::string layout;
+  std::string address;  // the creator's address (its game budget)
 };
 
 class Lobby {
@@ -56,9 +57,11 @@ class Lobby {
     std::shared_ptr<LiveGame> live;
     std::optional<ProtocolError> error;
   };
-  // A `create` message from `creator` (seats of kind "me" are bound to it, as a bot or a human).
+  // A `create` message from `creator` at `address` (seats of kind "me" are bound to it, as a
+  // bot or a human). The server's config decides the bounds of horizon and tick, whether the
+  // game is recorded, and each address's budget of concurrent games and lockstep steps.
   Created Create(const ClientMessage& m, const std::shared_ptr<Viewer>& creator, bool creator_is_bot,
-                 const std::string& player_id);
+                 const std::string& player_id, const std::string& address);
   std::shared_ptr<LiveGame> Find(const std::string& id) const;
   // Runs fn on the game's context, then re-arms its timer.
   void Run(const std::shared_ptr<LiveGame>& live, std::function<void(Game&)> fn);
@@ -69,7 +72,7 @@ class Lobby {
   std::vector<std::pair<std::string, std::string>> OpenGames() const;
   // The offered layouts and agents as JSON, for GET /api/lobby.
   std::string LobbyJson() const;
-  ReplayWriter& replays() { return *replays_; }
+  ReplayStore& replays() { return *replays_; }
 
  private:
   std::shared_ptr<const overcooked::Layout> LayoutFor(const std::string& name,
@@ -82,12 +85,13 @@ class Lobby {
   HostFactory hosts_;
   std::function<TimePoint()> clock_;
   Metrics* metrics_;
-  std::unique_ptr<ReplayWriter> replays_;
+  std::unique_ptr<ReplayStore> replays_;
   mutable std::mutex mu_;
   std::map<std::string, std::shared_ptr<LiveGame>> games_;
   std::map<std::pair<std::string, int>, std::shared_ptr<const overcooked::Layout>> layouts_;
-  Rng id_rng_;
-  uint64_t seed_counter_ = 0;
+  Rng id_rng_;  // game seeds only; ids come from the OS (RandomHex128)
+  std::map<std::string, int> games_per_address_;
+  std::map<std::string, std::weak_ptr<StepBudget>> budgets_;
 };
 
 }  // namespace goat::server

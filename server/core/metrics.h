@@ -37,6 +37,16 @@ struct Metrics {
   std::atomic<uint64_t> dropped_inputs{0};
   std::atomic<uint64_t> states_coalesced{0};
   std::atomic<uint64_t> protocol_errors{0};
+  // Refusals and limits hit (each also logged).
+  std::atomic<uint64_t> budget_waits{0};          // lockstep steps held back by the step budget
+  std::atomic<uint64_t> refused_connections{0};   // connection caps (per address or global)
+  std::atomic<uint64_t> refused_games{0};         // game caps (per address or global)
+  std::atomic<uint64_t> refused_auth{0};          // bad or missing tokens
+  std::atomic<uint64_t> rate_limited{0};          // messages dropped by a rate limit
+  std::atomic<uint64_t> hello_timeouts{0};
+  std::atomic<uint64_t> games_expired{0};         // open seats nobody joined
+  std::atomic<uint64_t> http_errors{0};           // 400s for framing errors
+  std::atomic<uint64_t> accept_backoffs{0};       // EMFILE and friends
 };
 
 }  // namespace goat::server

@@ -3,6 +3,9 @@
 #include <chrono>
 #include <nlohmann/json.hpp>
 
+#include "server/core/limits.h"
+#include "server/core/log.h"
+
 namespace goat::server {
 
 namespace {
@@ -11,20 +14,14 @@ double WallMs() {
              std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
-bool ConstantTimeEqual(const std::string& a, const std::string& b) {
-  unsigned char diff = a.size() == b.size() ? 0 : 1;
-  const size_t n = std::max(a.size(), b.size());
-  for (size_t i = 0; i < n; ++i) {
-    unsigned char x = i < a.size() ? static_cast<unsigned char>(a[i]) : 0;
-    unsigned char y = i < b.size() ? static_cast<unsigned char>(b[i]) : 0;
-    diff |= static_cast<unsigned char>(x ^ y);
-  }
-  return diff == 0;
-}
 }  // namespace
 
-Session::Session(Lobby& lobby, std::weak_ptr<Connection> connection, uint64_t conn_id)
-    : lobby_(lobby), connection_(std::move(connection)), conn_id_(conn_id) {
+Session::Session(Lobby& lobby, std::weak_ptr<Connection> connection, std::string conn_id,
+                 std::string address)
+    : lobby_(lobby),
+      connection_(std::move(connection)),
+      conn_id_(std::move(conn_id)),
+      address_(std::move(address)) {
   last_refill_ = lobby_.now();
   error_window_start_ = last_refill_;
 }
@@ -70,16 +67,35 @@ bool Session::RateOk(bool is_action) {
     if (is_action) act_tokens_ -= 1;
     return true;
   }
+  if (auto* m = lobby_.metrics()) m->rate_limited.fetch_add(1, std::memory_order_relaxed);
   if (now - last_rate_error_ >= std::chrono::seconds(1)) {
     last_rate_error_ = now;
+    log::Info("rate_limited", {{"address", address_}, {"conn", conn_id_.substr(0, 8)}});
     Error(ErrorCode::kRateLimited, "too many messages; excess is dropped", std::nullopt, false);
   }
   return false;
 }
 
 std::shared_ptr<LiveGame> Session::CurrentGame() {
-  if (game_ && game_->over) game_.reset();
+  if (game_ && (game_->over || (membership_ && membership_->state.load() == 2))) {
+    game_.reset();
+    membership_.reset();
+  }
   return game_;
+}
+
+void Session::OnTooBig() {
+  Error(ErrorCode::kBadMessage,
+        "frame larger than " + std::to_string(kMaxClientFrameBytes) + " bytes", std::nullopt, true,
+        kCloseTooBig);
+}
+
+void Session::OnHelloTimeout() {
+  if (hello_ || closed_) return;
+  if (auto* m = lobby_.metrics()) m->hello_timeouts.fetch_add(1, std::memory_order_relaxed);
+  log::Info("hello_timeout", {{"address", address_}});
+  Error(ErrorCode::kNotHello, "no hello within " + std::to_string(lobby_.config().hello_timeout_ms) + " ms",
+        std::nullopt, true);
 }
 
 void Session::OnBinary() {
@@ -90,13 +106,15 @@ void Session::OnBinary() {
 void Session::OnText(std::string_view frame) {
   if (closed_) return;
   if (frame.size() > kMaxClientFrameBytes) {
-    Error(ErrorCode::kBadMessage, "frame larger than 4096 bytes", std::nullopt, true, kCloseTooBig);
+    OnTooBig();
     return;
   }
   ParseResult r = ParseClientMessage(frame);
-  // Lockstep actions are paced by the server, not rate-limited (§2.1).
+  // Lockstep actions of a seated player are paced by the server, not rate-limited (§2.1); anyone
+  // else's are.
   auto live = CurrentGame();
-  const bool lockstep = live && live->game->config().lockstep;
+  const bool lockstep = live && live->game->config().lockstep && membership_ &&
+                        membership_->state.load() == 1;
   const bool is_action = r.message && r.message->type == MsgType::kAction;
   if (!(lockstep && is_action) && !RateOk(is_action && !lockstep)) return;
   if (r.error) {
@@ -116,7 +134,7 @@ void Session::OnText(std::string_view frame) {
 }
 
 bool Session::MayStartGame(const ClientMessage& m) {
-  if (!lobby_.config().free_play && !is_bot_) {
+  if (!lobby_.config().free_play) {
     Error(ErrorCode::kNotAllowed, "free play is not enabled on this server", m.id, false);
     return false;
   }
@@ -146,13 +164,20 @@ void Session::Handle(const ClientMessage& m) {
         Error(ErrorCode::kNotAllowed, "bots are not enabled on this server", m.id, true);
         return;
       }
-      if (!cfg.bot_token.empty() && !ConstantTimeEqual(m.token.value_or(""), cfg.bot_token)) {
-        Error(ErrorCode::kUnauthorized, "a valid bot token is required", m.id, true);
+      if (cfg.bot_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.bot_token)) {
+        if (auto* mt = lobby_.metrics()) mt->refused_auth.fetch_add(1, std::memory_order_relaxed);
+        log::Warn("refused", {{"what", "bot"}, {"why", "bad token"}, {"address", address_}});
+        Error(ErrorCode::kUnauthorized,
+              "a valid bot token is required (the server's bot_token; `goat serve` writes it to "
+              "its bot_token_file)",
+              m.id, true);
         return;
       }
       is_bot_ = true;
     } else if (m.client == "admin") {
       if (cfg.admin_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.admin_token)) {
+        if (auto* mt = lobby_.metrics()) mt->refused_auth.fetch_add(1, std::memory_order_relaxed);
+        log::Warn("refused", {{"what", "admin"}, {"why", "bad token"}, {"address", address_}});
         Error(ErrorCode::kUnauthorized, "a valid admin token is required", m.id, true);
         return;
       }
@@ -175,12 +200,18 @@ void Session::Handle(const ClientMessage& m) {
       return;  // study rounds only; nothing to do in free play
     case MsgType::kCreate: {
       if (!MayStartGame(m)) return;
-      auto created = lobby_.Create(m, conn, is_bot_, (is_bot_ ? "bot:" : "player:") + std::to_string(conn_id_));
+      auto created = lobby_.Create(m, conn, is_bot_, (is_bot_ ? "bot:" : "player:") + conn_id_, address_);
       if (created.error) {
         Error(created.error->code, created.error->message, m.id, false);
         return;
       }
       game_ = created.live;
+      membership_ = std::make_shared<Membership>();
+      {
+        bool seated = false;
+        for (const auto& seat : m.seats) seated |= seat.kind == SeatKindSpec::kMe;
+        membership_->state = seated ? 1 : 0;
+      }
       const std::string id = game_->id;
       lobby_.Run(game_, [lb = &lobby_, conn, id](Game& g) {
         if (g.waiting_for_players()) {
@@ -206,18 +237,21 @@ void Session::Handle(const ClientMessage& m) {
         return;
       }
       game_ = live;
+      membership_ = std::make_shared<Membership>();
       const bool bot = is_bot_;
       const auto seat = m.seat;
       const bool detail = m.detail;
       const auto ref = m.id;
-      const std::string pid = (bot ? "bot:" : "player:") + std::to_string(conn_id_);
-      lobby_.Run(live, [lb = &lobby_, conn, seat, detail, bot, ref, pid](Game& g) {
+      const std::string pid = (bot ? "bot:" : "player:") + conn_id_;
+      lobby_.Run(live, [lb = &lobby_, conn, seat, detail, bot, ref, pid, member = membership_](Game& g) {
         if (g.Join(conn, seat, detail, bot ? SeatKind::kBot : SeatKind::kHuman, pid) < 0) {
+          member->state = 2;  // the connection is free to create or join again
           conn->Send(std::make_shared<const std::string>(
                          ErrorJson({ErrorCode::kGameFull, "no open seat in this game", ref}, false)),
                      true);
           return;
         }
+        member->state = 1;
         if (!g.waiting_for_players()) g.Start(lb->now());
       });
       return;
@@ -259,6 +293,7 @@ void Session::Handle(const ClientMessage& m) {
       Connection* self = conn.get();
       lobby_.Run(live, [self](Game& g) { g.RemoveViewer(self, true); });
       game_.reset();
+      membership_.reset();
       return;
     }
     case MsgType::kPing: {
@@ -281,6 +316,7 @@ void Session::Handle(const ClientMessage& m) {
         return;
       }
       game_ = live;
+      membership_ = std::make_shared<Membership>();  // no seat: its actions are rate-limited
       lobby_.Run(live, [lb = &lobby_, conn](Game& g) { g.AddSpectator(conn); });
       return;
     }

@@ -4,6 +4,7 @@
 // session are serialised by the caller (the connection's strand).
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -21,14 +22,22 @@ class Connection : public Viewer {
 
 class Session {
  public:
-  Session(Lobby& lobby, std::weak_ptr<Connection> connection, uint64_t conn_id);
+  // `conn_id`: the random id the client is told (and its player id is built from); `address`:
+  // the client's address (its game budget).
+  Session(Lobby& lobby, std::weak_ptr<Connection> connection, std::string conn_id,
+          std::string address);
   ~Session();
   void OnText(std::string_view frame);
   void OnBinary();
+  // A frame larger than the protocol allows: error, then close 1009.
+  void OnTooBig();
+  // No hello arrived in time: error, then close 1008.
+  void OnHelloTimeout();
   // The connection is gone (closed by either side or dead): leave any game.
   void OnClosed();
   bool closed() const { return closed_; }
-  uint64_t conn_id() const { return conn_id_; }
+  bool hello_received() const { return hello_; }
+  const std::string& conn_id() const { return conn_id_; }
 
  private:
   void Error(ErrorCode code, const std::string& message, std::optional<int64_t> ref, bool fatal,
@@ -41,9 +50,17 @@ class Session {
   bool MayStartGame(const ClientMessage& m);
   bool RateOk(bool is_action);
 
+  // Whether this connection holds a seat of its current game; set on the game's context (a join
+  // is decided there), read here.
+  struct Membership {
+    std::atomic<int> state{0};  // 0 pending, 1 seated, 2 join failed
+  };
+
   Lobby& lobby_;
   std::weak_ptr<Connection> connection_;
-  uint64_t conn_id_;
+  std::string conn_id_;
+  std::string address_;
+  std::shared_ptr<Membership> membership_;
   bool hello_ = false;
   bool closed_ = false;
   bool is_bot_ = false;

@@ -24,7 +24,17 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   LoadClient(asio::io_context& ioc, const LoadOptions& o, LoadReport& report, uint64_t seed)
       : ws_(ioc), o_(o), report_(report), rng_(seed) {}
 
-  void Start(const tcp::endpoint& ep) {
+  void Start(const tcp::endpoint& ep, const std::string& source) {
+    if (!source.empty()) {
+      beast::error_code ec;
+      auto& sock = beast::get_lowest_layer(ws_).socket();
+      sock.open(tcp::v4(), ec);
+      if (!ec) sock.bind(tcp::endpoint(asio::ip::make_address(source), 0), ec);
+      if (ec) {
+        ++report_.connect_failures;
+        return;
+      }
+    }
     beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(30));
     beast::get_lowest_layer(ws_).async_connect(ep, [self = shared_from_this()](beast::error_code ec) {
       if (ec) {
@@ -38,7 +48,9 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
           return;
         }
         ++self->report_.connected;
-        self->Send(R"({"type":"hello","protocol":1,"client":"bot"})");
+        std::string hello = R"({"type":"hello","protocol":1,"client":"bot")";
+        if (!self->o_.token.empty()) hello += ",\"token\":\"" + self->o_.token + "\"";
+        self->Send(hello + "}");
         self->Read();
       });
     });
@@ -142,8 +154,15 @@ LoadReport RunLoad(const LoadOptions& o) {
   Rng seeds(o.seed);
   std::function<void()> launch = [&] {
     const int batch = std::max(1, o.connects_per_s / 20);
-    for (int i = 0; i < batch && launched < o.clients; ++i, ++launched)
-      std::make_shared<LoadClient>(ioc, o, report, seeds.Next())->Start(ep);
+    for (int i = 0; i < batch && launched < o.clients; ++i, ++launched) {
+      std::string source;
+      if (o.clients_per_address > 0) {
+        const int k = launched / o.clients_per_address;
+        source = "127.0.1." + std::to_string(1 + k % 250);
+        if (k >= 250) source = "127.0." + std::to_string(2 + k / 250) + "." + std::to_string(1 + k % 250);
+      }
+      std::make_shared<LoadClient>(ioc, o, report, seeds.Next())->Start(ep, source);
+    }
     if (launched < o.clients) {
       ramp.expires_after(std::chrono::milliseconds(50));
       ramp.async_wait([&](beast::error_code ec) {

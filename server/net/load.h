@@ -19,6 +19,10 @@ struct LoadOptions {
   int connects_per_s = 400;  // ramp
   double max_seconds = 600;  // hard stop
   uint64_t seed = 1;
+  std::string token;  // the server's bot token
+  // > 0: clients come from loopback addresses 127.0.1.1, 127.0.1.2, ... this many per address
+  // (so per-address limits apply to each group as to real participants).
+  int clients_per_address = 0;
 };
 
 struct LoadReport {

@@ -18,8 +18,15 @@
 #include <sstream>
 #include <thread>
 
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include "game/check.h"
+#include "server/core/limits.h"
 #include "server/core/lobby.h"
+#include "server/core/log.h"
 #include "server/core/session.h"
 
 namespace goat::server {
@@ -96,15 +103,51 @@ bool SafeRelativePath(const std::string& p) {
   return p.back() != '/';
 }
 
-bool ReadFile(const std::filesystem::path& path, std::string* out) {
+// `root / rel` as a regular file whose real path (symlinks resolved) lies inside root's real
+// path; empty otherwise.
+std::string ContainedFile(const std::filesystem::path& root, const std::string& rel) {
+  namespace fs = std::filesystem;
   std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) return false;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return false;
-  std::stringstream ss;
-  ss << in.rdbuf();
-  *out = ss.str();
-  return true;
+  const fs::path real_root = fs::canonical(root, ec);
+  if (ec) return {};
+  const fs::path real = fs::canonical(root / rel, ec);
+  if (ec || !fs::is_regular_file(real, ec)) return {};
+  const std::string r = real_root.string() + "/";
+  const std::string f = real.string();
+  if (f.compare(0, r.size(), r) != 0) return {};
+  return f;
+}
+
+bool StartsWith(std::string_view s, std::string_view p) { return s.substr(0, p.size()) == p; }
+
+std::string Lower(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return out;
+}
+
+// The client address behind trusted proxies: the right-most X-Forwarded-For entry that is not a
+// trusted proxy itself; empty when the header is absent or malformed.
+std::string ForwardedFor(std::string_view header, const std::vector<std::string>& trusted) {
+  std::vector<std::string> hops;
+  std::string cur;
+  for (char c : header) {
+    if (c == ',') {
+      hops.push_back(cur);
+      cur.clear();
+    } else if (c != ' ' && c != '\t') {
+      cur += c;
+    }
+  }
+  hops.push_back(cur);
+  for (auto it = hops.rbegin(); it != hops.rend(); ++it) {
+    beast::error_code ec;
+    auto a = asio::ip::make_address(*it, ec);
+    if (ec) return {};
+    const std::string norm = a.to_string();
+    if (std::find(trusted.begin(), trusted.end(), norm) == trusted.end()) return norm;
+  }
+  return {};
 }
 
 }  // namespace
@@ -123,8 +166,25 @@ struct Server::Impl {
   }
 
   void DoAccept();
-  bool AdmitConnection(const std::string& ip);
-  void ReleaseConnection(const std::string& ip, uint64_t id);
+  // Takes a connection slot for `ip` (a plain HTTP or WebSocket connection alike); `per_ip`
+  // false: only the global cap (a trusted proxy, whose clients are counted once known).
+  bool AdmitConnection(const std::string& ip, bool per_ip);
+  void ReleaseConnection(const std::string& ip, bool per_ip);
+  // Moves a slot from the proxy to the forwarded client address; false when that address is
+  // at its cap (the slot is then released).
+  bool RekeyConnection(const std::string& to);
+  void Forget(uint64_t id);
+  bool IsTrustedProxy(const std::string& ip) const {
+    return std::find(config.trusted_proxies.begin(), config.trusted_proxies.end(), ip) !=
+           config.trusted_proxies.end();
+  }
+  bool OriginAllowed(std::string_view origin) const {
+    return std::find(origins.begin(), origins.end(), origin) != origins.end();
+  }
+  // Admin routes: the bearer token, compared in constant time; failures are counted per
+  // address and an address with 10 failures in a minute is refused for the rest of it.
+  enum class Auth { kOk, kNoToken, kDenied, kLocked };
+  Auth CheckAdmin(std::string_view authorization, const std::string& ip);
   void Shutdown();
 
   ServerConfig config;
@@ -141,7 +201,13 @@ struct Server::Impl {
   std::map<std::string, int> per_ip;
   std::map<uint64_t, std::weak_ptr<WsConnection>> connections;
   int num_connections = 0;
-  std::atomic<uint64_t> next_conn_id{1};
+  int max_connections = 0;  // config.max_connections, bounded by the descriptor limit
+  std::atomic<uint64_t> next_conn_id{1};  // internal keys only; clients see RandomHex128 ids
+  std::vector<std::string> origins;
+  std::optional<asio::steady_timer> accept_backoff;
+  TimePoint last_backoff_log{};
+  std::mutex auth_mu;
+  std::map<std::string, std::pair<TimePoint, int>> auth_failures;
 
   std::mutex stop_mu;
   std::condition_variable stop_cv;
@@ -149,24 +215,70 @@ struct Server::Impl {
   bool shut_down = false;
 };
 
+// One connection's place under the caps; released when the last owner goes.
+class ConnSlot {
+ public:
+  ConnSlot(Server::Impl& server, std::string ip, bool per_ip)
+      : server_(server), ip_(std::move(ip)), per_ip_(per_ip) {}
+  ~ConnSlot() { server_.ReleaseConnection(ip_, per_ip_); }
+  ConnSlot(const ConnSlot&) = delete;
+  ConnSlot& operator=(const ConnSlot&) = delete;
+  const std::string& ip() const { return ip_; }
+  bool per_ip() const { return per_ip_; }
+  // Behind a trusted proxy: count the connection against the forwarded address from now on.
+  bool Rekey(const std::string& to) {
+    if (per_ip_ || to.empty()) return true;
+    if (!server_.RekeyConnection(to)) return false;
+    ip_ = to;
+    per_ip_ = true;
+    return true;
+  }
+
+ private:
+  Server::Impl& server_;
+  std::string ip_;
+  bool per_ip_;
+};
+
 // One WebSocket connection: read loop, bounded send queue, close handshake.
 class WsConnection final : public Connection, public std::enable_shared_from_this<WsConnection> {
  public:
-  WsConnection(Server::Impl& server, tcp::socket socket, std::string ip, uint64_t id)
-      : server_(server), ws_(std::move(socket)), ip_(std::move(ip)), id_(id) {}
+  WsConnection(Server::Impl& server, tcp::socket socket, std::unique_ptr<ConnSlot> slot, uint64_t id)
+      : server_(server),
+        ws_(std::move(socket)),
+        slot_(std::move(slot)),
+        ip_(slot_->ip()),
+        id_(id),
+        public_id_(RandomHex128()),
+        hello_timer_(ws_.get_executor()) {}
   ~WsConnection() override { server_.metrics.connections.fetch_sub(1, std::memory_order_relaxed); }
 
   void Run(http::request<http::string_body> req) {
     server_.metrics.connections.fetch_add(1, std::memory_order_relaxed);
     websocket::stream_base::timeout t{};
-    t.handshake_timeout = std::chrono::seconds(30);
+    t.handshake_timeout = std::chrono::seconds(10);
     t.idle_timeout = std::chrono::seconds(15);  // Beast pings after 7.5 s of silence
     t.keep_alive_pings = true;
     ws_.set_option(t);
-    // Frames up to 1 MiB are read whole so the session can answer an oversized one with an
-    // error and a clean 1009 close; larger ones make Beast drop the connection.
-    ws_.read_message_max(1 << 20);
+    // Messages are read in pieces of at most the protocol's limit (plus one byte, to see that a
+    // message is too big), so a connection never holds more than 4 KiB of input; Beast's own
+    // limit stops a message that grows beyond it anyway.
+    ws_.read_message_max(64 * 1024);
     ws_.auto_fragment(false);
+    // WebSocket-level pings are answered by Beast; more than 20 in a second close the connection.
+    ws_.control_callback([this](websocket::frame_type kind, beast::string_view) {
+      if (kind != websocket::frame_type::ping) return;
+      const TimePoint now = Clock::now();
+      if (now - ping_window_ > std::chrono::seconds(1)) {
+        ping_window_ = now;
+        pings_ = 0;
+      }
+      if (++pings_ == 21) {
+        server_.metrics.rate_limited.fetch_add(1, std::memory_order_relaxed);
+        log::Warn("refused", {{"what", "ws_pings"}, {"why", "more than 20 pings a second"}, {"address", ip_}});
+        Close(kClosePolicy, "too many pings");
+      }
+    });
     ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
       res.set(http::field::server, "goat-overcooked");
     }));
@@ -200,26 +312,41 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
 
   void OnAccept(beast::error_code ec) {
     if (ec) return Gone();
-    session_ = std::make_unique<Session>(*server_.lobby, weak_from_this(), id_);
+    session_ = std::make_unique<Session>(*server_.lobby, weak_from_this(), public_id_, ip_);
+    log::Info("connection_open", {{"address", ip_}, {"conn", public_id_.substr(0, 8)}});
+    hello_timer_.expires_after(std::chrono::milliseconds(server_.config.hello_timeout_ms));
+    hello_timer_.async_wait([self = shared_from_this()](beast::error_code tec) {
+      if (tec || self->gone_ || !self->session_ || self->session_->hello_received()) return;
+      self->close_reason_ = "hello_timeout";
+      self->session_->OnHelloTimeout();
+    });
     DoRead();
   }
 
   void DoRead() {
-    ws_.async_read(buffer_, [self = shared_from_this()](beast::error_code ec, size_t n) {
-      self->OnRead(ec, n);
-    });
+    const size_t room = kMaxClientFrameBytes + 1 - std::min(buffer_.size(), kMaxClientFrameBytes + 1);
+    ws_.async_read_some(buffer_, std::max<size_t>(room, 1),
+                        [self = shared_from_this()](beast::error_code ec, size_t) { self->OnRead(ec); });
   }
 
-  void OnRead(beast::error_code ec, size_t n) {
+  void OnRead(beast::error_code ec) {
     if (ec) {
-      // message_too_big: Beast answers with close code 1009 itself.
+      // invalid UTF-8 (1007) and Beast's own size limit (1009) close the connection in Beast.
+      if (close_reason_.empty()) close_reason_ = ec.message();
       return Gone();
     }
+    if (buffer_.size() > kMaxClientFrameBytes) {
+      close_reason_ = "frame_too_big";
+      session_->OnTooBig();
+      return;
+    }
+    if (!ws_.is_message_done()) return DoRead();
     if (!ws_.got_text()) {
+      close_reason_ = "binary_frame";
       session_->OnBinary();
     } else {
       auto data = buffer_.data();
-      session_->OnText(std::string_view(static_cast<const char*>(data.data()), n));
+      session_->OnText(std::string_view(static_cast<const char*>(data.data()), buffer_.size()));
     }
     buffer_.consume(buffer_.size());
     if (!gone_ && !session_->closed()) DoRead();
@@ -234,6 +361,7 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     }
     if (control && ++pending_control_ > kMaxPendingControl) {
       // A client that takes nothing for this long is stuck: drop it rather than grow.
+      close_reason_ = "send_queue_full";
       beast::get_lowest_layer(ws_).close();
       return Gone();
     }
@@ -269,8 +397,15 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     if (gone_) return;
     gone_ = true;
     queue_.clear();
-    if (session_) session_->OnClosed();
-    server_.ReleaseConnection(ip_, id_);
+    beast::error_code ignored;
+    hello_timer_.cancel();
+    if (session_) {
+      log::Info("connection_close", {{"address", ip_}, {"conn", public_id_.substr(0, 8)},
+                                     {"reason", close_reason_.empty() ? "closed" : close_reason_}});
+      session_->OnClosed();
+    }
+    server_.Forget(id_);
+    slot_.reset();
   }
 
   static constexpr int kMaxPendingControl = 512;
@@ -278,8 +413,14 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
   websocket::stream<beast::tcp_stream> ws_;
   beast::flat_buffer buffer_;
   http::request<http::string_body> req_;
+  std::unique_ptr<ConnSlot> slot_;
   std::string ip_;
   uint64_t id_;
+  std::string public_id_;
+  asio::steady_timer hello_timer_;
+  std::string close_reason_;
+  TimePoint ping_window_{};
+  int pings_ = 0;
   std::unique_ptr<Session> session_;
   std::deque<Item> queue_;
   Item inflight_;
@@ -289,47 +430,74 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
   bool gone_ = false;
 };
 
-// Plain HTTP: static files, health, lobby data, replays; upgrades /ws to a WsConnection.
+// Plain HTTP: static files, health, lobby data, replays, admin metrics; upgrades /ws to a
+// WsConnection. Each request must arrive whole within http_timeout_ms (slowloris); framing errors
+// get 400 and the connection is closed (never a silently served next request).
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(Server::Impl& server, tcp::socket socket) : server_(server), stream_(std::move(socket)) {}
+  HttpSession(Server::Impl& server, tcp::socket socket, std::unique_ptr<ConnSlot> slot)
+      : server_(server), stream_(std::move(socket)), slot_(std::move(slot)) {}
 
-  void Run() {
-    beast::error_code ec;
-    auto ep = stream_.socket().remote_endpoint(ec);
-    ip_ = ec ? "?" : ep.address().to_string();
-    DoRead();
-  }
+  void Run() { DoRead(); }
 
  private:
+  using Request = http::request<http::string_body>;
+  using Response = http::response<http::string_body>;
+  using FileResponse = http::response<http::file_body>;
+
   void DoRead() {
     parser_.emplace();
     parser_->body_limit(16 * 1024);
     parser_->header_limit(16 * 1024);
-    stream_.expires_after(std::chrono::seconds(30));
+    stream_.expires_after(std::chrono::milliseconds(server_.config.http_timeout_ms));
     http::async_read(stream_, buffer_, *parser_,
                      [self = shared_from_this()](beast::error_code ec, size_t) { self->OnRead(ec); });
   }
 
   void OnRead(beast::error_code ec) {
-    if (ec == http::error::end_of_stream) {
-      stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+    if (ec == http::error::end_of_stream || ec == beast::error::timeout ||
+        ec == asio::error::operation_aborted || ec == asio::error::connection_reset ||
+        ec == asio::error::eof) {
+      beast::error_code ignored;
+      stream_.socket().shutdown(tcp::socket::shutdown_both, ignored);
       return;
     }
-    if (ec) return;
-    http::request<http::string_body> req = parser_->release();
+    if (ec) {
+      server_.metrics.http_errors.fetch_add(1, std::memory_order_relaxed);
+      log::Info("http_bad_request", {{"address", slot_->ip()}, {"error", ec.message()}});
+      return Reply(Simple(11, false, http::status::bad_request, "bad request: " + ec.message() + "\n"));
+    }
+    Request req = parser_->release();
+    // Request smuggling: only "chunked" as a transfer coding, and never with a Content-Length.
+    auto te = req[http::field::transfer_encoding];
+    if (!te.empty() && (Lower(te) != "chunked" || req.count(http::field::content_length) > 0)) {
+      server_.metrics.http_errors.fetch_add(1, std::memory_order_relaxed);
+      log::Info("http_bad_request", {{"address", slot_->ip()}, {"error", "transfer coding"}});
+      return Reply(Simple(req.version(), false, http::status::bad_request,
+                          "unsupported transfer coding\n"));
+    }
+    if (!slot_->per_ip()) {
+      // From a trusted proxy: the client is the forwarded address.
+      const std::string client = ForwardedFor(req["X-Forwarded-For"], server_.config.trusted_proxies);
+      if (client.empty() || !slot_->Rekey(client)) {
+        server_.metrics.refused_connections.fetch_add(1, std::memory_order_relaxed);
+        return Reply(Simple(req.version(), false, http::status::service_unavailable,
+                            client.empty() ? "no usable X-Forwarded-For\n" : "too many connections\n"));
+      }
+    }
     if (websocket::is_upgrade(req)) {
-      if (req.target() != "/ws") return Reply(Simple(req, http::status::not_found, "no WebSocket endpoint here\n"));
-      // Origin: a browser page must come from this very server (bots send none).
+      if (req.target() != "/ws")
+        return Reply(Simple(req.version(), false, http::status::not_found, "no WebSocket endpoint here\n"));
+      // Origin: a browser page must come from one of the configured origins (bots send none).
       auto origin = req[http::field::origin];
-      if (!origin.empty() && origin != "http://" + std::string(req[http::field::host]) &&
-          origin != "https://" + std::string(req[http::field::host]))
-        return Reply(Simple(req, http::status::forbidden, "origin not allowed\n"));
-      if (!server_.AdmitConnection(ip_))
-        return Reply(Simple(req, http::status::service_unavailable, "too many connections\n"));
+      if (!origin.empty() && !server_.OriginAllowed(origin)) {
+        log::Warn("refused", {{"what", "websocket"}, {"why", "origin"}, {"origin", std::string(origin)},
+                              {"address", slot_->ip()}});
+        return Reply(Simple(req.version(), false, http::status::forbidden, "origin not allowed\n"));
+      }
       stream_.expires_never();
       const uint64_t id = server_.next_conn_id.fetch_add(1);
-      auto conn = std::make_shared<WsConnection>(server_, stream_.release_socket(), ip_, id);
+      auto conn = std::make_shared<WsConnection>(server_, stream_.release_socket(), std::move(slot_), id);
       {
         std::lock_guard<std::mutex> lock(server_.conn_mu);
         server_.connections[id] = conn;
@@ -337,120 +505,273 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       conn->Run(std::move(req));
       return;
     }
-    Reply(Handle(req));
+    Handle(req);
   }
 
-  using Response = http::response<http::string_body>;
+  static void SecurityHeaders(http::fields& f) {
+    f.set(http::field::server, "goat-overcooked");
+    f.set("X-Content-Type-Options", "nosniff");
+    f.set("X-Frame-Options", "DENY");
+    f.set("Referrer-Policy", "no-referrer");
+    f.set("Content-Security-Policy",
+          "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
+          "connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; "
+          "frame-ancestors 'none'");
+  }
 
-  static Response Simple(const http::request<http::string_body>& req, http::status status,
-                         std::string body, const char* type = "text/plain; charset=utf-8") {
-    Response res{status, req.version()};
-    res.set(http::field::server, "goat-overcooked");
+  static Response Simple(unsigned version, bool keep_alive, http::status status, std::string body,
+                         const char* type = "text/plain; charset=utf-8") {
+    Response res{status, version};
+    SecurityHeaders(res);
     res.set(http::field::content_type, type);
     res.set(http::field::cache_control, "no-store");
-    res.set("X-Content-Type-Options", "nosniff");
-    res.keep_alive(req.keep_alive());
+    res.keep_alive(keep_alive);
     res.body() = std::move(body);
     res.prepare_payload();
     return res;
   }
-
-  Response File(const http::request<http::string_body>& req, const std::filesystem::path& path) {
-    std::string body;
-    if (!ReadFile(path, &body)) return Simple(req, http::status::not_found, "not found\n");
-    Response res = Simple(req, http::status::ok, std::move(body), MimeType(path.string()));
-    if (req.method() == http::verb::head) res.body().clear();
-    return res;
+  static Response Simple(const Request& req, http::status status, std::string body,
+                         const char* type = "text/plain; charset=utf-8") {
+    return Simple(req.version(), req.keep_alive(), status, std::move(body), type);
   }
 
-  Response Handle(const http::request<http::string_body>& req) {
+  // Streams a file from disk (never read whole into memory); `rel` must stay inside `root`
+  // with every symlink resolved.
+  void File(const Request& req, const std::filesystem::path& root, const std::string& rel) {
+    const std::string path = ContainedFile(root, rel);
+    if (path.empty()) return Reply(Simple(req, http::status::not_found, "not found\n"));
+    beast::error_code ec;
+    http::file_body::value_type body;
+    body.open(path.c_str(), beast::file_mode::scan, ec);
+    if (ec) return Reply(Simple(req, http::status::not_found, "not found\n"));
+    const auto size = body.size();
+    FileResponse res{std::piecewise_construct, std::make_tuple(std::move(body)),
+                     std::make_tuple(http::status::ok, req.version())};
+    SecurityHeaders(res);
+    res.set(http::field::content_type, MimeType(path));
+    res.set(http::field::cache_control, "no-store");
+    res.keep_alive(req.keep_alive());
+    res.content_length(size);
+    if (req.method() == http::verb::head) {
+      Response head{http::status::ok, req.version()};
+      SecurityHeaders(head);
+      head.set(http::field::content_type, MimeType(path));
+      head.keep_alive(req.keep_alive());
+      head.content_length(size);
+      return Reply(std::move(head), /*head=*/true);
+    }
+    Reply(std::move(res));
+  }
+
+  // With free play off, replays and metrics are the admin's: the bearer token, else 401/404.
+  bool AdminOnly(const Request& req, bool always) {
+    if (!always && server_.config.free_play) return true;
+    switch (server_.CheckAdmin(req[http::field::authorization], slot_->ip())) {
+      case Server::Impl::Auth::kOk:
+        return true;
+      case Server::Impl::Auth::kNoToken:
+        Reply(Simple(req, http::status::not_found, "not found\n"));
+        return false;
+      case Server::Impl::Auth::kLocked:
+        Reply(Simple(req, http::status::too_many_requests, "too many failed attempts; wait a minute\n"));
+        return false;
+      case Server::Impl::Auth::kDenied: {
+        Response r = Simple(req, http::status::unauthorized, "the admin token is required\n");
+        r.set(http::field::www_authenticate, "Bearer");
+        Reply(std::move(r));
+        return false;
+      }
+    }
+    return false;
+  }
+
+  void Handle(const Request& req) {
     if (req.method() != http::verb::get && req.method() != http::verb::head)
-      return Simple(req, http::status::method_not_allowed, "only GET and HEAD\n");
+      return Reply(Simple(req, http::status::method_not_allowed, "only GET and HEAD\n"));
     std::string target(req.target());
     if (auto q = target.find('?'); q != std::string::npos) target.resize(q);
     namespace fs = std::filesystem;
     const fs::path root = server_.static_dir;
-    if (target == "/healthz") {
-      nlohmann::json j = {{"status", "ok"},
-                          {"games", server_.lobby->num_games()},
-                          {"connections", server_.metrics.connections.load()}};
-      return Simple(req, http::status::ok, j.dump() + "\n", "application/json");
-    }
-    if (target == "/" || target == "/index.html") return File(req, root / "index.html");
+    if (target == "/healthz") return Reply(Simple(req, http::status::ok, "{\"status\":\"ok\"}\n", "application/json"));
+    if (target == "/" || target == "/index.html") return File(req, root, "index.html");
     if (target == "/play") {
-      if (!server_.config.free_play) return Simple(req, http::status::not_found, "free play is off\n");
-      return File(req, root / "play.html");
+      if (!server_.config.free_play) return Reply(Simple(req, http::status::not_found, "free play is off\n"));
+      return File(req, root, "play.html");
     }
-    if (target == "/replay") return File(req, root / "replay.html");
-    if (target == "/api/lobby") return Simple(req, http::status::ok, server_.lobby->LobbyJson(), "application/json");
+    if (target == "/replay") return File(req, root, "replay.html");
+    if (target == "/api/lobby")
+      return Reply(Simple(req, http::status::ok, server_.lobby->LobbyJson(), "application/json"));
     if (target == "/api/replays") {
-      nlohmann::json list = nlohmann::json::array();
-      std::error_code ec;
-      std::vector<std::string> names;
-      for (const auto& e : fs::directory_iterator(server_.config.replays_dir, ec)) {
-        std::string n = e.path().filename().string();
-        if (n.size() > 6 && n.compare(n.size() - 6, 6, ".jsonl") == 0 && n[0] != '.') names.push_back(n);
-      }
-      std::sort(names.rbegin(), names.rend());
-      if (names.size() > 200) names.resize(200);
-      for (auto& n : names) list.push_back(n);
-      return Simple(req, http::status::ok, list.dump(), "application/json");
+      if (!AdminOnly(req, false)) return;
+      nlohmann::json list = server_.lobby->replays().Newest(200);
+      return Reply(Simple(req, http::status::ok, list.dump(), "application/json"));
     }
-    if (target.rfind("/replays/", 0) == 0) {
+    if (StartsWith(target, "/replays/")) {
+      if (!AdminOnly(req, false)) return;
       std::string name = target.substr(9);
       if (!SafeRelativePath(name) || name.find('/') != std::string::npos)
-        return Simple(req, http::status::bad_request, "bad replay name\n");
-      return File(req, fs::path(server_.config.replays_dir) / name);
+        return Reply(Simple(req, http::status::bad_request, "bad replay name\n"));
+      if (!server_.lobby->replays().Has(name)) return Reply(Simple(req, http::status::not_found, "not found\n"));
+      return File(req, server_.config.replays_dir, name);
     }
-    if (target.rfind("/static/", 0) == 0) {
+    if (target == "/api/admin/metrics") {
+      if (!AdminOnly(req, true)) return;
+      return Reply(Simple(req, http::status::ok, MetricsJson(), "application/json"));
+    }
+    if (StartsWith(target, "/static/")) {
       std::string rel = target.substr(8);
-      if (!SafeRelativePath(rel)) return Simple(req, http::status::bad_request, "bad path\n");
-      return File(req, root / rel);
+      if (!SafeRelativePath(rel)) return Reply(Simple(req, http::status::bad_request, "bad path\n"));
+      return File(req, root, rel);
     }
-    return Simple(req, http::status::not_found, "not found\n");
+    Reply(Simple(req, http::status::not_found, "not found\n"));
   }
 
-  void Reply(Response res) {
-    auto sp = std::make_shared<Response>(std::move(res));
-    http::async_write(stream_, *sp, [self = shared_from_this(), sp](beast::error_code ec, size_t) {
+  std::string MetricsJson() const {
+    const Metrics& m = server_.metrics;
+    auto& r = server_.lobby->replays();
+    nlohmann::json j = {
+        {"games_live", m.games_live.load()},
+        {"games_started", m.games_started.load()},
+        {"games_finished", m.games_finished.load()},
+        {"connections", m.connections.load()},
+        {"ticks", m.ticks.load()},
+        {"tick_lateness_ms", {{"p50", m.tick_lateness.Quantile(0.5)}, {"p99", m.tick_lateness.Quantile(0.99)},
+                              {"max", m.tick_lateness.max_ms()}}},
+        {"agent_deadline_misses", m.agent_deadline_misses.load()},
+        {"dropped_inputs", m.dropped_inputs.load()},
+        {"protocol_errors", m.protocol_errors.load()},
+        {"refused", {{"connections", m.refused_connections.load()}, {"games", m.refused_games.load()},
+                     {"auth", m.refused_auth.load()}, {"rate_limited", m.rate_limited.load()},
+                     {"hello_timeouts", m.hello_timeouts.load()}, {"http_errors", m.http_errors.load()},
+                     {"accept_backoffs", m.accept_backoffs.load()}, {"budget_waits", m.budget_waits.load()},
+                     {"games_expired", m.games_expired.load()}}},
+        {"replays", {{"written", r.written()}, {"failed", r.failed()}, {"bytes", r.bytes()},
+                     {"quota_hits", r.quota_hits()}}}};
+    return j.dump();
+  }
+
+  template <class Body>
+  void Reply(http::response<Body> res, bool head = false) {
+    auto sp = std::make_shared<http::response<Body>>(std::move(res));
+    auto done = [self = shared_from_this(), sp](beast::error_code ec, size_t) {
       if (ec || !sp->keep_alive()) {
         beast::error_code ignored;
         self->stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);
         return;
       }
       self->DoRead();
-    });
+    };
+    stream_.expires_after(std::chrono::seconds(60));  // a slow reader of a large replay
+    if (head) {
+      auto sr = std::make_shared<http::response_serializer<Body>>(*sp);
+      http::async_write_header(stream_, *sr, [sr, done](beast::error_code ec, size_t n) { done(ec, n); });
+    } else {
+      http::async_write(stream_, *sp, std::move(done));
+    }
   }
 
   Server::Impl& server_;
   beast::tcp_stream stream_;
+  std::unique_ptr<ConnSlot> slot_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
-  std::string ip_;
 };
 
 void Server::Impl::DoAccept() {
   acceptor.async_accept(asio::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
     if (ec == asio::error::operation_aborted || !acceptor.is_open()) return;
-    if (!ec) std::make_shared<HttpSession>(*this, std::move(socket))->Run();
+    if (ec) {
+      // Out of descriptors (or memory): back off instead of spinning on a ready listener.
+      metrics.accept_backoffs.fetch_add(1, std::memory_order_relaxed);
+      const TimePoint now = Clock::now();
+      if (now - last_backoff_log > std::chrono::seconds(5)) {
+        last_backoff_log = now;
+        log::Error("accept_failed", {{"error", ec.message()}, {"backoff_ms", 100}});
+      }
+      accept_backoff->expires_after(std::chrono::milliseconds(100));
+      accept_backoff->async_wait([this](beast::error_code e) {
+        if (!e && acceptor.is_open()) DoAccept();
+      });
+      return;
+    }
+    beast::error_code ep_ec;
+    auto ep = socket.remote_endpoint(ep_ec);
+    const std::string ip = ep_ec ? "?" : ep.address().to_string();
+    const bool count_ip = !IsTrustedProxy(ip);
+    if (!AdmitConnection(ip, count_ip)) {
+      metrics.refused_connections.fetch_add(1, std::memory_order_relaxed);
+      beast::error_code ignored;
+      socket.close(ignored);  // at its cap: closed at once, costing nothing to keep
+    } else {
+      std::make_shared<HttpSession>(*this, std::move(socket), std::make_unique<ConnSlot>(*this, ip, count_ip))->Run();
+    }
     DoAccept();
   });
 }
 
-bool Server::Impl::AdmitConnection(const std::string& ip) {
+bool Server::Impl::AdmitConnection(const std::string& ip, bool count_ip) {
   std::lock_guard<std::mutex> lock(conn_mu);
-  if (shut_down || num_connections >= config.max_connections) return false;
-  if (per_ip[ip] >= config.max_connections_per_ip) return false;
-  ++per_ip[ip];
+  const char* why = nullptr;
+  if (shut_down) why = "shutting down";
+  else if (num_connections >= max_connections) why = "max_connections";
+  else if (count_ip && per_ip[ip] >= config.max_connections_per_ip) why = "max_connections_per_ip";
+  if (why) {
+    // Logged at most once a second per address: an attack must not flood the log.
+    static std::map<std::string, std::pair<TimePoint, int>> last;
+    auto& [at, n] = last[ip];
+    ++n;
+    const TimePoint now = Clock::now();
+    if (now - at >= std::chrono::seconds(1)) {
+      log::Warn("refused", {{"what", "connection"}, {"why", why}, {"address", ip}, {"count", n}});
+      at = now;
+      n = 0;
+    }
+    if (last.size() > 4096) last.clear();
+    return false;
+  }
+  if (count_ip) ++per_ip[ip];
   ++num_connections;
   return true;
 }
 
-void Server::Impl::ReleaseConnection(const std::string& ip, uint64_t id) {
+void Server::Impl::ReleaseConnection(const std::string& ip, bool count_ip) {
   std::lock_guard<std::mutex> lock(conn_mu);
-  if (--per_ip[ip] <= 0) per_ip.erase(ip);
+  if (count_ip && --per_ip[ip] <= 0) per_ip.erase(ip);
   --num_connections;
+}
+
+bool Server::Impl::RekeyConnection(const std::string& to) {
+  std::lock_guard<std::mutex> lock(conn_mu);
+  if (per_ip[to] >= config.max_connections_per_ip) {
+    if (per_ip[to] == 0) per_ip.erase(to);
+    return false;
+  }
+  ++per_ip[to];
+  return true;
+}
+
+void Server::Impl::Forget(uint64_t id) {
+  std::lock_guard<std::mutex> lock(conn_mu);
   connections.erase(id);
+}
+
+Server::Impl::Auth Server::Impl::CheckAdmin(std::string_view authorization, const std::string& ip) {
+  if (config.admin_token.empty()) return Auth::kNoToken;
+  const TimePoint now = Clock::now();
+  std::lock_guard<std::mutex> lock(auth_mu);
+  auto& [window, fails] = auth_failures[ip];
+  if (now - window > std::chrono::minutes(1)) {
+    window = now;
+    fails = 0;
+  }
+  if (fails >= 10) return Auth::kLocked;
+  const std::string given = StartsWith(authorization, "Bearer ") ? std::string(authorization.substr(7)) : "";
+  if (ConstantTimeEqual(given, config.admin_token)) return Auth::kOk;
+  ++fails;
+  metrics.refused_auth.fetch_add(1, std::memory_order_relaxed);
+  log::Warn("refused", {{"what", "admin"}, {"why", "bad token"}, {"address", ip}, {"failures_this_minute", fails}});
+  if (auth_failures.size() > 4096) auth_failures.clear();
+  return Auth::kDenied;
 }
 
 void Server::Impl::Shutdown() {
@@ -509,7 +830,27 @@ int Server::Start() {
     throw InputError("cannot listen on " + s.config.host + ":" + std::to_string(s.config.port) +
                      ": " + ec.message());
   s.port = s.acceptor.local_endpoint().port();
+  // Connections never outgrow the descriptors: keep 64 for replays, logs and the listener.
+  rlimit nofile{};
+  s.max_connections = s.config.max_connections;
+  if (getrlimit(RLIMIT_NOFILE, &nofile) == 0 && nofile.rlim_cur != RLIM_INFINITY)
+    s.max_connections = static_cast<int>(std::min<rlim_t>(
+        static_cast<rlim_t>(s.config.max_connections), nofile.rlim_cur > 128 ? nofile.rlim_cur - 64 : 64));
+  s.origins = s.config.allowed_origins;
+  if (s.origins.empty()) {
+    const std::string p = ":" + std::to_string(s.port);
+    s.origins = {"http://127.0.0.1" + p, "http://localhost" + p, "http://[::1]" + p};
+    if (!address.is_unspecified()) {
+      const std::string h = address.is_v6() ? "[" + address.to_string() + "]" : address.to_string();
+      s.origins.push_back("http://" + h + p);
+    }
+  }
+  s.accept_backoff.emplace(s.ioc);
   s.work.emplace(asio::make_work_guard(s.ioc));
+  log::Info("server_start", {{"address", s.config.host}, {"port", s.port},
+                             {"free_play", s.config.free_play}, {"bots", s.config.bots},
+                             {"max_connections", s.max_connections},
+                             {"replays", s.config.replays_dir}});
   s.DoAccept();
   int n = s.config.threads > 0 ? s.config.threads
                                : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));

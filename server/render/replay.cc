@@ -76,6 +76,7 @@ Replay ReadReplay(const std::string& path) {
       throw InputError(m.rfind(prefix, 0) == 0 ? where + ":" + m.substr(prefix.size()) : where + ": " + m);
     }
     if (!row.is_dict()) throw InputError(where + ": expected a JSON object per line");
+    if (row.Find("game_over") && !row.Find("state")) continue;  // the server's end-of-game line
     if (!r.layout) r.layout = LayoutOf(row, where);
     if (const Value* t = row.Find("tick_ms"); t && t->is_int()) r.tick_ms = static_cast<int>(t->as_int());
     if (const Value* states = row.Find("states")) {

@@ -47,6 +47,18 @@ class ManualAgent : public SeatAgent {
   int begun = 0;
 };
 
+// Keeps a game's step records in memory (the test's view of what a ReplayStore writes).
+class MemoryRecorder : public Recorder {
+ public:
+  void Step(const std::string& line) override { lines.push_back(line); }
+  void End(const std::string& r, int, double, std::function<void()> durable) override {
+    reason = r;
+    durable();
+  }
+  std::vector<std::string> lines;
+  std::string reason;
+};
+
 std::shared_ptr<const ov::Layout> Cramped() {
   static auto l = std::make_shared<const ov::Layout>(ov::Layout::Load("cramped_room"));
   return l;
@@ -59,7 +71,7 @@ struct Fixture {
     c.id = "gtest";
     c.layout = Cramped();
     c.horizon = horizon;
-    c.record = record;
+    if (record) c.recorder = recorder;
     c.lockstep = lockstep;
     std::vector<SeatInit> seats(2);
     seats[0].kind = lockstep ? SeatKind::kBot : SeatKind::kHuman;
@@ -79,6 +91,8 @@ struct Fixture {
     }
   }
   std::shared_ptr<FakeViewer> viewer = std::make_shared<FakeViewer>();
+  std::shared_ptr<MemoryRecorder> recorder = std::make_shared<MemoryRecorder>();
+  const std::vector<std::string>& record() const { return recorder->lines; }
   std::unique_ptr<Game> game;
   TimePoint t0 = TimePoint{} + std::chrono::hours(1);
 };
@@ -114,8 +128,8 @@ TEST(ServerGame, MissingHumanInputIsStay) {
   Fixture f(5);
   f.game->Start(f.t0);
   f.RunUntil(f.T(100000));
-  ASSERT_EQ(f.game->record().size(), 5u);
-  for (const auto& line : f.game->record()) {
+  ASSERT_EQ(f.record().size(), 5u);
+  for (const auto& line : f.record()) {
     json r = json::parse(line);
     EXPECT_EQ(r["joint_action"], json::parse("[[0,0],[0,0]]"));
   }
@@ -187,7 +201,7 @@ TEST(ServerGame, AgentDeadlineMissIsStay) {
   EXPECT_EQ(f.game->timestep(), 1);
   EXPECT_EQ(f.game->deadline_misses(), 1);
   EXPECT_EQ(f.viewer->Of("state")[0]["joint_action"][1], 4);
-  EXPECT_TRUE(json::parse(f.game->record()[0])["agent_deadline_missed"].get<bool>());
+  EXPECT_TRUE(json::parse(f.record()[0])["agent_deadline_missed"].get<bool>());
   // Ready within the grace period: its action is used.
   f.game->OnWake(f.T(3300));
   EXPECT_EQ(f.game->timestep(), 1);
@@ -234,7 +248,7 @@ TEST(ServerGame, RecordFollowsTheHumanDataSchemaAndReplays) {
     f.game->OnAction(v, (k++ * 7) % 6, false, std::nullopt, w - milliseconds(1));
     f.game->OnWake(w);
   }
-  const auto& rec = f.game->record();
+  const auto& rec = f.record();
   ASSERT_EQ(rec.size(), 30u);
   const ov::Layout& L = *Cramped();
   ov::State s = L.start_state();
@@ -286,10 +300,15 @@ class InlineHost : public GameHost {
   std::optional<TimePoint> armed;
 };
 
+constexpr const char* kBotToken = "0123456789abcdef0123456789abcdef";
+const std::string kBotHello =
+    std::string(R"({"type":"hello","protocol":1,"client":"bot","token":")") + kBotToken + "\"}";
+
 struct LobbyFixture {
   LobbyFixture() {
     ServerConfig c = DefaultServerConfig();
     c.replays_dir = testing::TempDir() + "/goat-core-replays";
+    c.bot_token = kBotToken;
     lobby = std::make_unique<Lobby>(
         c,
         [this](std::function<void()> cb) {
@@ -300,7 +319,9 @@ struct LobbyFixture {
         [this] { return now; }, &metrics);
   }
   std::shared_ptr<FakeViewer> conn = std::make_shared<FakeViewer>();
-  std::unique_ptr<Session> Connect() { return std::make_unique<Session>(*lobby, conn, 1); }
+  std::unique_ptr<Session> Connect(const std::string& address = "10.0.0.1") {
+    return std::make_unique<Session>(*lobby, conn, "c0ffee", address);
+  }
   // Fires due timers until nothing is due before `until`.
   void Advance(TimePoint until) {
     for (;;) {
@@ -323,7 +344,7 @@ struct LobbyFixture {
 TEST(ServerSession, HelloCreatePlayToTheEnd) {
   LobbyFixture f;
   auto s = f.Connect();
-  s->OnText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  s->OnText(kBotHello);
   ASSERT_EQ(f.conn->Of("welcome").size(), 1u);
   s->OnText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"greedy"}],"horizon":20,"detail":true})");
   ASSERT_EQ(f.conn->Of("game_start").size(), 1u) << f.conn->messages.back().dump();
@@ -384,7 +405,7 @@ TEST(ServerSession, FirstMessageMustBeHello) {
 TEST(ServerSession, SixthBadMessageInAMinuteIsFatal) {
   LobbyFixture f;
   auto s = f.Connect();
-  s->OnText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  s->OnText(kBotHello);
   for (int i = 0; i < 5; ++i) s->OnText("{not json");
   EXPECT_EQ(f.conn->close_code, 0);
   s->OnText(R"({"type":"teleport"})");
@@ -396,7 +417,7 @@ TEST(ServerSession, SixthBadMessageInAMinuteIsFatal) {
 TEST(ServerSession, RateLimitDropsExcessWithOneErrorPerSecond) {
   LobbyFixture f;
   auto s = f.Connect();
-  s->OnText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  s->OnText(kBotHello);
   for (int i = 0; i < 100; ++i) s->OnText(R"({"type":"ping","client_ms":1})");
   EXPECT_EQ(f.conn->Of("pong").size(), 59u);  // 60 tokens, one spent on hello
   EXPECT_EQ(f.conn->Of("error").size(), 1u);

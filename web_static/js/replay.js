@@ -10,7 +10,9 @@ let index = 0;
 let timer = null;
 
 function parseReplay(text) {
-  const rows = text.split('\n').filter((l) => l.trim()).map((l) => JSON.parse(l));
+  // The server's last line ({"game_over": {...}}) holds no state: only steps are shown.
+  const rows = text.split('\n').filter((l) => l.trim()).map((l) => JSON.parse(l))
+    .filter((r) => !(r.game_over && r.state === undefined));
   if (!rows.length) throw new Error('empty replay');
   for (const r of rows) if (typeof r.state === 'string') r.state = JSON.parse(r.state);
   return rows;
