@@ -47,7 +47,7 @@ goat_add_test(server_core_tests
   DEPS goat_server_core nlohmann_json::nlohmann_json
   LABELS unit)
 goat_add_test(server_net_tests
-  SOURCES server/net_test.cc
+  SOURCES server/net_test.cc server/hardening_test.cc
   DEPS goat_server_net nlohmann_json::nlohmann_json
   LABELS "unit;net")
 target_compile_options(server_net_tests PRIVATE -Wno-null-dereference)

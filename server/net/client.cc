@@ -130,6 +130,14 @@ void WsClient::SendBinary(const std::string& data) {
   if (ec) s.closed = true;
 }
 
+void WsClient::Ping() {
+  Impl& s = *impl_;
+  if (s.closed) return;
+  beast::error_code ec;
+  s.ws.ping({}, ec);
+  if (ec) s.closed = true;
+}
+
 std::optional<std::string> WsClient::Read(std::chrono::milliseconds timeout) {
   Impl& s = *impl_;
   if (s.closed) return std::nullopt;

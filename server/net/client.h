@@ -30,6 +30,7 @@ class WsClient {
                const std::string& origin = "");
   void SendText(const std::string& text);
   void SendBinary(const std::string& data);
+  void Ping();  // a WebSocket-level ping frame
   // The next text frame, or nullopt on time-out. Once the server closed the connection,
   // returns nullopt at once and closed() is true.
   std::optional<std::string> Read(std::chrono::milliseconds timeout);

@@ -190,13 +190,8 @@ struct Server::Impl {
   ServerConfig config;
   std::string static_dir;
   Metrics metrics;
-  asio::io_context ioc;
-  std::optional<asio::executor_work_guard<asio::io_context::executor_type>> work;
-  tcp::acceptor acceptor;
-  std::vector<std::thread> threads;
-  std::unique_ptr<Lobby> lobby;
-  int port = 0;
-
+  // Declared before the io_context: handlers it still holds when it is destroyed may release
+  // connection slots.
   std::mutex conn_mu;
   std::map<std::string, int> per_ip;
   std::map<uint64_t, std::weak_ptr<WsConnection>> connections;
@@ -204,10 +199,17 @@ struct Server::Impl {
   int max_connections = 0;  // config.max_connections, bounded by the descriptor limit
   std::atomic<uint64_t> next_conn_id{1};  // internal keys only; clients see RandomHex128 ids
   std::vector<std::string> origins;
-  std::optional<asio::steady_timer> accept_backoff;
   TimePoint last_backoff_log{};
   std::mutex auth_mu;
   std::map<std::string, std::pair<TimePoint, int>> auth_failures;
+  asio::io_context ioc;
+  std::optional<asio::steady_timer> accept_backoff;
+  std::optional<asio::executor_work_guard<asio::io_context::executor_type>> work;
+  tcp::acceptor acceptor;
+  std::vector<std::thread> threads;
+  std::unique_ptr<Lobby> lobby;
+  int port = 0;
+
 
   std::mutex stop_mu;
   std::condition_variable stop_cv;
@@ -261,9 +263,9 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     t.keep_alive_pings = true;
     ws_.set_option(t);
     // Messages are read in pieces of at most the protocol's limit (plus one byte, to see that a
-    // message is too big), so a connection never holds more than 4 KiB of input; Beast's own
-    // limit stops a message that grows beyond it anyway.
-    ws_.read_message_max(64 * 1024);
+    // message is too big), so a connection never holds more than 4 KiB of input. Beast's own
+    // limit is off (0) so that every oversized message gets an `error` before the 1009.
+    ws_.read_message_max(0);
     ws_.auto_fragment(false);
     // WebSocket-level pings are answered by Beast; more than 20 in a second close the connection.
     ws_.control_callback([this](websocket::frame_type kind, beast::string_view) {

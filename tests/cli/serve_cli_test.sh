@@ -14,7 +14,10 @@ http_get() {  # http_get PORT PATH -> body (bash /dev/tcp, no curl needed)
   exec 3<&-
 }
 
-"$goat" serve --port 0 --replays "$work/replays" 2> "$work/log" &
+# Bot games are recorded here (the default records only games with a person in them); the bot
+# token is made by the server and read from its file by goat agents play.
+printf '{"record_bot_games": true, "bot_token_file": "%s/bot_token"}\n' "$work" > "$work/config.json"
+"$goat" serve --port 0 --config "$work/config.json" --replays "$work/replays" 2> "$work/log" &
 pid=$!
 port=""
 for _ in $(seq 100); do
@@ -26,6 +29,8 @@ done
 
 health="$(http_get "$port" /healthz)"
 [[ "$health" == *"200 OK"* && "$health" == *'"status":"ok"'* ]] || fail "healthz: $health"
+[[ "$(stat -c %a "$work/bot_token")" == 600 ]] || fail "bot token file is not private"
+tok=(--token-file "$work/bot_token")
 lobby="$(http_get "$port" /api/lobby)"
 [[ "$lobby" == *counter_circuit_o_1order* && "$lobby" == *diverse_counter_circuit_6x5* && "$lobby" == *greedy* ]] \
   || fail "lobby offers: $lobby"
@@ -34,16 +39,18 @@ page="$(http_get "$port" /)"
 [[ "$(http_get "$port" /static/../CMakeLists.txt)" == *"400 Bad Request"* ]] || fail "path traversal not refused"
 
 url="ws://127.0.0.1:$port/ws"
-out="$("$goat" agents play --server "$url" --agent greedy --partner greedy --layout cramped_room \
+err="$("$goat" agents play --server "$url" --token-file /nonexistent --lockstep 2>&1)"; rc=$?
+[[ $rc == 2 && "$err" == *unauthorized* ]] || fail "a bot without the token was not refused: rc=$rc $err"
+out="$("$goat" agents play --server "$url" "${tok[@]}" --agent greedy --partner greedy --layout cramped_room \
        --lockstep --horizon 100 --record --json)" || fail "agents play lockstep"
 [[ "$out" == *'"reason":"horizon"'* && "$out" == *'"steps":100'* ]] || fail "lockstep game: $out"
-out="$("$goat" agents play --server "$url" --agent random --partner stay --layout diverse_counter_circuit_6x5 \
+out="$("$goat" agents play --server "$url" "${tok[@]}" --agent random --partner stay --layout diverse_counter_circuit_6x5 \
        --horizon 20 --tick-ms 50 --seat 1 --json)" || fail "agents play real time"
 [[ "$out" == *'"seat":1'* && "$out" == *'"steps":20'* ]] || fail "real-time game: $out"
 
-err="$("$goat" agents play --server "$url" --layout nowhere 2>&1)"; rc=$?
+err="$("$goat" agents play --server "$url" "${tok[@]}" --layout nowhere 2>&1)"; rc=$?
 [[ $rc == 2 && "$err" == *bad_layout* ]] || fail "bad layout: rc=$rc $err"
-err="$("$goat" agents play --server "$url" --partner /etc/passwd 2>&1)"; rc=$?
+err="$("$goat" agents play --server "$url" "${tok[@]}" --partner /etc/passwd 2>&1)"; rc=$?
 [[ $rc == 2 && "$err" == *bad_agent* ]] || fail "bad agent: rc=$rc $err"
 
 kill -TERM $pid
@@ -53,7 +60,9 @@ wait $pid; rc=$?
 
 replay="$(ls "$work"/replays/*.jsonl 2>/dev/null | head -1)"
 [ -n "$replay" ] || fail "no replay saved"
-[[ "$(wc -l < "$replay")" == 100 ]] || fail "replay has $(wc -l < "$replay") lines, want 100"
+[[ "$(wc -l < "$replay")" == 101 ]] || fail "replay has $(wc -l < "$replay") lines, want 100 steps and the end line"
+[[ "$(tail -1 "$replay")" == *'"game_over":{"reason":"horizon"'* ]] || fail "replay end: $(tail -1 "$replay")"
+grep -q "$(cat "$work/bot_token")" "$work/log" && fail "the bot token is in the log"
 # Under the sanitizer build, LeakSanitizer's exit-time scan crashed in a fresh Debian 12 root once
 # render had loaded OpenCV's video stack through the drawing plug-in (its worker threads are still
 # alive at exit); AddressSanitizer's memory checks stay on, only the leak scan is off for render.

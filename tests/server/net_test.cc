@@ -22,24 +22,36 @@ namespace ov = goat::overcooked;
 using nlohmann::json;
 using std::chrono::milliseconds;
 
+constexpr const char* kToken = "feedfacefeedfacefeedfacefeedface";
+const std::string kBotHello =
+    std::string(R"({"type":"hello","protocol":1,"client":"bot","token":")") + kToken + "\"}";
+
 ServerConfig TestConfig() {
   ServerConfig c = DefaultServerConfig();
   c.port = 0;
   c.threads = 2;
   c.countdown_ms = 200;
   c.max_games = 200;
+  c.max_games_per_ip = 200;
   c.max_connections_per_ip = 64;
+  c.bot_token = kToken;
   c.replays_dir = testing::TempDir() + "/goat-net-replays";
   return c;
 }
 
 std::string Url(const Server& s) { return "ws://127.0.0.1:" + std::to_string(s.port()) + "/ws"; }
 
+BotOptions Bot(const Server& s) {
+  BotOptions o;
+  o.url = Url(s);
+  o.token = kToken;
+  return o;
+}
+
 TEST(ServerNet, LockstepBotGameEqualsTheEngineStateByState) {
   Server server(TestConfig());
   server.Start();
-  BotOptions o;
-  o.url = Url(server);
+  BotOptions o = Bot(server);
   o.agent = "random";
   o.agent_seed = 11;
   o.partner = "greedy";
@@ -79,8 +91,7 @@ TEST(ServerNet, LockstepBotGameEqualsTheEngineStateByState) {
 TEST(ServerNet, RealtimeBotGameEndsAfterHorizonStates) {
   Server server(TestConfig());
   server.Start();
-  BotOptions o;
-  o.url = Url(server);
+  BotOptions o = Bot(server);
   o.agent = "greedy";
   o.partner = "greedy";
   o.horizon = 30;
@@ -140,8 +151,7 @@ TEST(ServerNet, HostileMessagesGetErrorsOrClosesAndNeverStallOtherGames) {
   // A real-time game runs alongside the whole time.
   std::atomic<bool> bystander_ok{false};
   std::thread bystander([&] {
-    BotOptions o;
-    o.url = Url(server);
+    BotOptions o = Bot(server);
     o.horizon = 60;
     o.tick_ms = 50;
     auto g = PlayAsBot(o);
@@ -153,7 +163,7 @@ TEST(ServerNet, HostileMessagesGetErrorsOrClosesAndNeverStallOtherGames) {
   while (next < messages.size()) {
     WsClient c;
     c.Connect(Url(server));
-    c.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+    c.SendText(kBotHello);
     auto w = c.Read(milliseconds(3000));
     ASSERT_TRUE(w.has_value());
     ASSERT_EQ(json::parse(*w)["type"], "welcome");
@@ -186,7 +196,7 @@ TEST(ServerNet, HostileMessagesGetErrorsOrClosesAndNeverStallOtherGames) {
   {
     WsClient c;
     c.Connect(Url(server));
-    c.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+    c.SendText(kBotHello);
     (void)c.Read(milliseconds(3000));
     c.SendText("{\"type\":\"ping\",\"client_ms\":1,\"pad\":\"" + std::string(100000, 'a') + "\"}");
     auto r = c.Read(milliseconds(3000));
@@ -198,7 +208,7 @@ TEST(ServerNet, HostileMessagesGetErrorsOrClosesAndNeverStallOtherGames) {
   {
     WsClient c;
     c.Connect(Url(server));
-    c.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+    c.SendText(kBotHello);
     (void)c.Read(milliseconds(3000));
     c.SendBinary(std::string("\x00\x01\x02", 3));
     auto r = c.Read(milliseconds(3000));
@@ -212,8 +222,7 @@ TEST(ServerNet, HostileMessagesGetErrorsOrClosesAndNeverStallOtherGames) {
   EXPECT_GE(sent, 1000);
   EXPECT_GE(answered, 900);
   // Still healthy: a new bot game plays through.
-  BotOptions o;
-  o.url = Url(server);
+  BotOptions o = Bot(server);
   o.lockstep = true;
   o.horizon = 20;
   EXPECT_EQ(PlayAsBot(o)[0].steps, 20);
@@ -225,8 +234,7 @@ TEST(ServerNet, ClientVanishingMidGameLeavesOthersHealthy) {
   server.Start();
   std::atomic<bool> other_ok{false};
   std::thread other([&] {
-    BotOptions o;
-    o.url = Url(server);
+    BotOptions o = Bot(server);
     o.horizon = 40;
     o.tick_ms = 50;
     auto g = PlayAsBot(o);
@@ -264,8 +272,7 @@ TEST(ServerNet, OpenSeatGameStartsWhenABotJoins) {
   auto waiting = json::parse(*human.Read(milliseconds(3000)));
   ASSERT_EQ(waiting["type"], "waiting");
   std::string id = waiting["game_id"];
-  BotOptions o;
-  o.url = Url(server);
+  BotOptions o = Bot(server);
   o.join = id;
   auto g = PlayAsBot(o);
   EXPECT_EQ(g[0].game_id, id);
@@ -292,8 +299,8 @@ TEST(ServerNet, ConnectionAndGameLimits) {
   a.Connect(Url(server));
   b.Connect(Url(server));
   EXPECT_THROW(third.Connect(Url(server)), InputError);  // 503 from the upgrade
-  a.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
-  b.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  a.SendText(kBotHello);
+  b.SendText(kBotHello);
   (void)a.Read(milliseconds(3000));
   (void)b.Read(milliseconds(3000));
   const std::string create = R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}]})";
@@ -315,7 +322,7 @@ TEST(ServerNet, ShutdownEndsGamesWithServerShutdown) {
   server->Start();
   WsClient c;
   c.Connect(Url(*server));
-  c.SendText(R"({"type":"hello","protocol":1,"client":"bot"})");
+  c.SendText(kBotHello);
   (void)c.Read(milliseconds(3000));
   c.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}]})");
   ASSERT_EQ(json::parse(*c.Read(milliseconds(3000)))["type"], "game_start");
