@@ -61,6 +61,9 @@ set_tests_properties(cli_startup_contract PROPERTIES TIMEOUT 120 LABELS "unit;cl
 add_test(NAME cli_serve_contract
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_cli_test.sh $<TARGET_FILE:goat_cli>)
 set_tests_properties(cli_serve_contract PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
+add_test(NAME cli_serve_crash_safety
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/serve_crash_test.sh $<TARGET_FILE:goat_cli>)
+set_tests_properties(cli_serve_crash_safety PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
 
 goat_add_test(training_unit_tests
   SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc training/population_test.cc training/vae_test.cc training/latent_test.cc training/cmg_methods_test.cc training/crg_methods_test.cc
