@@ -17,6 +17,8 @@
 #include "game/check.h"
 #include "server/core/limits.h"
 #include "server/core/lobby.h"
+#include "server/core/log.h"
+#include "server/net/abuse.h"
 #include "server/net/load.h"
 #include "server/net/server.h"
 
@@ -32,7 +34,17 @@ struct ServerBenchArgs {
   int threads = 2;
   int tick_ms = 150;
   int connects_per_s = 400;
+  bool abuse = false;
 };
+
+int FdCount() {
+  int n = 0;
+  std::error_code ec;
+  for (auto it = std::filesystem::directory_iterator("/proc/self/fd", ec);
+       it != std::filesystem::directory_iterator(); it.increment(ec))
+    ++n;
+  return n;
+}
 
 double CpuSeconds() {
   rusage u{};
@@ -98,17 +110,47 @@ int RunBenchServer(const ServerBenchArgs& a) {
     lo.tick_ms = a.tick_ms;
     lo.connects_per_s = a.connects_per_s;
     lo.max_seconds = ramp_s + a.seconds + 60;
+    if (a.abuse) lo.clients_per_address = 4;
     server::LoadReport r = server::RunLoad(lo);
     nlohmann::json j = {{"connected", r.connected},   {"games_started", r.games_started},
                         {"games_over", r.games_over}, {"states_received", r.states},
                         {"actions_sent", r.actions},  {"errors", r.errors},
                         {"connect_failures", r.connect_failures},
-                        {"first_error", r.first_error}};
+                        {"first_error", r.first_error}, {"first_connect_error", r.first_connect_error}};
     WriteAll(to_parent[1], j.dump());
     _exit(0);
   }
   close(to_child[0]);
   close(to_parent[1]);
+
+  // --abuse: the attackers' process, started (told the port) once every bystander plays.
+  int abuse_in[2] = {-1, -1}, abuse_out[2] = {-1, -1};
+  pid_t abuse_pid = -1;
+  if (a.abuse) {
+    if (pipe(abuse_in) != 0 || pipe(abuse_out) != 0) throw std::runtime_error("pipe failed");
+    std::fflush(nullptr);
+    abuse_pid = fork();
+    if (abuse_pid < 0) throw std::runtime_error("fork failed");
+    if (abuse_pid == 0) {
+      close(abuse_in[1]);
+      close(abuse_out[0]);
+      close(to_child[1]);  // the load process reads its pipe to the end: not held open here
+      close(to_parent[0]);
+      std::string msg = ReadAll(abuse_in[0]);  // "PORT\nTOKEN"
+      const size_t nl = msg.find('\n');
+      if (nl == std::string::npos) _exit(3);
+      server::AbuseOptions ao;
+      ao.port = std::stoi(msg.substr(0, nl));
+      ao.bot_token = msg.substr(nl + 1);
+      ao.seconds = a.seconds;
+      server::AbuseReport r = server::RunAbuse(ao);
+      nlohmann::json j = r.attacks;
+      WriteAll(abuse_out[1], j.dump());
+      _exit(0);
+    }
+    close(abuse_in[0]);
+    close(abuse_out[1]);
+  }
 
   server::ServerConfig c = server::DefaultServerConfig();
   c.port = 0;
@@ -120,6 +162,18 @@ int RunBenchServer(const ServerBenchArgs& a) {
   c.bot_token = server::RandomHex128();
   c.max_games_per_ip = a.games + 16;
   c.max_horizon = std::max(c.max_horizon, horizon);
+  c.log_level = "warn";
+  if (a.abuse) {
+    // The default limits; bystanders come from addresses of their own, 4 games each.
+    c.max_games = a.games + 64;
+    c.max_connections = a.games + 256;
+    c.max_connections_per_ip = server::DefaultServerConfig().max_connections_per_ip;
+    c.max_games_per_ip = server::DefaultServerConfig().max_games_per_ip;
+    c.record_free_play = true;
+    c.open_seat_timeout_s = 10;
+    c.log_level = "error";
+  }
+  server::log::Configure(c.log_level, "text");
   c.replays_dir = (fs::temp_directory_path() / "goat-bench-replays").string();
   std::string agent_name = a.agent;
   std::string tmp_ckpt;
@@ -143,6 +197,7 @@ int RunBenchServer(const ServerBenchArgs& a) {
     agent_name = tmp_ckpt;
   }
   c.agents = {{agent_name, a.agent, {}}};
+  if (a.abuse && agent_name != "greedy") c.agents.push_back({"greedy", "greedy", {}});
   c.layouts = {{a.layout, true}};
   server::Server s(c);
   const int port = s.Start();
@@ -161,10 +216,30 @@ int RunBenchServer(const ServerBenchArgs& a) {
   const double cpu0 = CpuSeconds();
   const auto w0 = std::chrono::steady_clock::now();
   int64_t held_min = m.games_live.load(), held_max = held_min;
+  if (a.abuse) {
+    WriteAll(abuse_in[1], std::to_string(port) + "\n" + c.bot_token);
+    close(abuse_in[1]);
+  }
+  nlohmann::json samples = nlohmann::json::array();
+  auto sample = [&](double t) {
+    samples.push_back({{"t_s", std::round(t * 10) / 10},
+                       {"rss_mb", StatusMb("VmRSS:")},
+                       {"fds", FdCount()},
+                       {"connections", m.connections.load()},
+                       {"games_live", m.games_live.load()},
+                       {"replay_bytes", s.lobby().replays().bytes()}});
+  };
+  sample(0);
+  double next_sample = 5;
   while (std::chrono::steady_clock::now() - w0 < std::chrono::duration<double>(a.seconds)) {
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
     held_min = std::min<int64_t>(held_min, m.games_live.load());
     held_max = std::max<int64_t>(held_max, m.games_live.load());
+    const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+    if (t >= next_sample) {
+      sample(t);
+      next_sample += 5;
+    }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
   const double cpu = CpuSeconds() - cpu0;
@@ -191,6 +266,25 @@ int RunBenchServer(const ServerBenchArgs& a) {
   out["server_rss_mb"] = StatusMb("VmRSS:");
   out["server_peak_rss_mb"] = StatusMb("VmHWM:");
   out["states_coalesced"] = m.states_coalesced.load();
+  if (a.abuse) {
+    out["samples"] = samples;
+    out["replay_bytes_written"] = s.lobby().replays().bytes();
+    out["refused"] = {{"connections", m.refused_connections.load()}, {"games", m.refused_games.load()},
+                      {"auth", m.refused_auth.load()}, {"rate_limited", m.rate_limited.load()},
+                      {"hello_timeouts", m.hello_timeouts.load()}, {"http_errors", m.http_errors.load()},
+                      {"accept_backoffs", m.accept_backoffs.load()}, {"budget_waits", m.budget_waits.load()},
+                      {"games_expired", m.games_expired.load()}};
+    std::string attacks = ReadAll(abuse_out[0]);
+    int st = 0;
+    waitpid(abuse_pid, &st, 0);
+    out["attacks"] = attacks.empty() ? nlohmann::json(nullptr) : nlohmann::json::parse(attacks, nullptr, false);
+    double rss_min = 1e9, rss_max = 0;
+    for (const auto& x : samples) {
+      rss_min = std::min(rss_min, x["rss_mb"].get<double>());
+      rss_max = std::max(rss_max, x["rss_mb"].get<double>());
+    }
+    out["rss_mb_min_max"] = {rss_min, rss_max};
+  }
   s.Stop();
   s.Wait(false);
   std::string child = ReadAll(to_parent[0]);
@@ -198,7 +292,18 @@ int RunBenchServer(const ServerBenchArgs& a) {
   waitpid(pid, &status, 0);
   out["clients"] = child.empty() ? nlohmann::json(nullptr) : nlohmann::json::parse(child, nullptr, false);
   out["machine_cores"] = std::thread::hardware_concurrency();
-  out["note"] = "clients run in a second process on the same cores (1 thread); CPU and memory are the server process's";
+  out["note"] = a.abuse
+      ? "bystanders (one bot client per real-time game, 4 games per loopback address) run in a second "
+        "process, the attackers (addresses 127.0.0.2-5: every attack of the security review at once, "
+        "see 'attacks') in a third, all on the same cores; tick lateness covers every real-time game "
+        "of the window; CPU and memory are the server process's"
+      : "clients run in a second process on the same cores (1 thread); CPU and memory are the server process's";
+  if (a.abuse) {
+    const nlohmann::json& cl = out["clients"];
+    out["goals"] = {{"p99_under_10ms", out["tick_lateness_ms"]["p99"].get<double>() < 10},
+                    {"no_bystander_error", cl.is_object() && cl.value("errors", 1) == 0},
+                    {"bystanders_held", held_min >= a.games}};
+  }
   if (!tmp_ckpt.empty()) fs::remove_all(tmp_ckpt);
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
@@ -226,7 +331,17 @@ void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner) {
       ->check(CLI::Range(1.0, 600.0))->capture_default_str();
   sub->add_option("--threads", args->threads, "server I/O threads")->check(CLI::Range(1, 64))->capture_default_str();
   sub->add_option("--tick-ms", args->tick_ms, "tick length")->check(CLI::Range(50, 2000))->capture_default_str();
-  runner = [args] { return RunBenchServer(*args); };
+  sub->add_flag("--abuse", args->abuse,
+                "also run every attack of the security review at once from 4 addresses while the "
+                "games play (default then: 300 games, 120 s); adds samples of RSS and descriptors, "
+                "replay bytes, refusals and attacks");
+  runner = [args, sub] {
+    if (args->abuse) {
+      if (sub->count("--games") == 0) args->games = 300;
+      if (sub->count("--seconds") == 0) args->seconds = 120;
+    }
+    return RunBenchServer(*args);
+  };
 }
 
 }  // namespace goat::cli

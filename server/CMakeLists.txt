@@ -24,6 +24,7 @@ goat_add_library(goat_server_net
     net/client.cc
     net/bot.cc
     net/load.cc
+    net/abuse.cc
   DEPS goat_server_core Boost::boost Threads::Threads)
 target_compile_definitions(goat_server_net PRIVATE
   BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)

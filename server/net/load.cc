@@ -31,20 +31,20 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
       sock.open(tcp::v4(), ec);
       if (!ec) sock.bind(tcp::endpoint(asio::ip::make_address(source), 0), ec);
       if (ec) {
-        ++report_.connect_failures;
+        if (report_.connect_failures++ == 0) report_.first_connect_error = "bind " + source + ": " + ec.message();
         return;
       }
     }
     beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(30));
     beast::get_lowest_layer(ws_).async_connect(ep, [self = shared_from_this()](beast::error_code ec) {
       if (ec) {
-        ++self->report_.connect_failures;
+        if (self->report_.connect_failures++ == 0) self->report_.first_connect_error = "connect: " + ec.message();
         return;
       }
       beast::get_lowest_layer(self->ws_).expires_never();
       self->ws_.async_handshake(self->o_.host, "/ws", [self](beast::error_code ec2) {
         if (ec2) {
-          ++self->report_.connect_failures;
+          if (self->report_.connect_failures++ == 0) self->report_.first_connect_error = "handshake: " + ec2.message();
           return;
         }
         ++self->report_.connected;

@@ -34,6 +34,7 @@ struct LoadReport {
   uint64_t errors = 0;
   uint64_t connect_failures = 0;
   std::string first_error;  // the first error message the server sent, if any
+  std::string first_connect_error;
   double seconds = 0;
 };
 
