@@ -115,6 +115,7 @@ int RunBenchServer(const ServerBenchArgs& a) {
     nlohmann::json j = {{"connected", r.connected},   {"games_started", r.games_started},
                         {"games_over", r.games_over}, {"states_received", r.states},
                         {"actions_sent", r.actions},  {"errors", r.errors},
+                        {"errors_after_game_over", r.errors_after_game_over},
                         {"connect_failures", r.connect_failures},
                         {"first_error", r.first_error}, {"first_connect_error", r.first_connect_error}};
     WriteAll(to_parent[1], j.dump());

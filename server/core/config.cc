@@ -2,6 +2,7 @@
 #include "server/core/config.h"
 
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -94,7 +95,10 @@ ServerConfig DefaultServerConfig() {
               [](const AgentOffer& x, const AgentOffer& y) { return x.name < y.name; });
     c.agents.insert(c.agents.end(), found.begin(), found.end());
   }
-  if (const char* t = std::getenv("GOAT_ADMIN_TOKEN"); t && *t) c.admin_token = t;
+  if (const char* t = std::getenv("GOAT_ADMIN_TOKEN"); t && *t) {
+    if (std::strlen(t) < 32) throw InputError("$GOAT_ADMIN_TOKEN must be at least 32 random characters");
+    c.admin_token = t;
+  }
   if (const char* t = std::getenv("GOAT_BOT_TOKEN"); t && *t) c.bot_token = t;
   return c;
 }
@@ -115,6 +119,16 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.bots = Bool(v, source, k);
     } else if (k == "bot_token") {
       c.bot_token = Str(v, source, k);
+    } else if (k == "admin_token_file") {
+      // A file only the server's user may read (spec §5.5): the admin token on its first line.
+      const std::string path = Str(v, source, k);
+      struct stat st{};
+      if (::stat(path.c_str(), &st) != 0) Fail(source, k, "cannot read " + path);
+      if ((st.st_mode & 077) != 0) Fail(source, k, path + " must not be readable by group or others (chmod 600)");
+      std::ifstream in(path);
+      std::string token;
+      if (!std::getline(in, token)) Fail(source, k, "cannot read " + path);
+      c.admin_token = token;
     } else if (k == "bot_token_file") {
       c.bot_token_file = Str(v, source, k);
     } else if (k == "min_tick_ms") {
@@ -238,7 +252,7 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       }
     } else {
       Fail(source, k,
-           "unknown key (known: host, port, free_play, bots, bot_token, tick_ms, horizon, "
+           "unknown key (known: host, port, free_play, bots, bot_token, admin_token_file, tick_ms, horizon, "
            "bot_token_file, min_tick_ms, max_tick_ms, max_horizon, countdown_ms, agent_grace_ms, "
            "lockstep_timeout_ms, max_games, max_connections, max_connections_per_ip, "
            "max_games_per_ip, max_steps_per_s_per_ip, hello_timeout_ms, open_seat_timeout_s, "
@@ -251,6 +265,8 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
   if (c.tick_ms < c.min_tick_ms || c.tick_ms > c.max_tick_ms)
     Fail(source, "tick_ms", "must lie within min_tick_ms..max_tick_ms");
   if (c.horizon > c.max_horizon) Fail(source, "horizon", "must not exceed max_horizon");
+  if (!c.admin_token.empty() && c.admin_token.size() < 32)
+    Fail(source, "admin_token_file", "the admin token must be at least 32 random characters");
   return c;
 }
 

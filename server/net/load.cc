@@ -105,8 +105,13 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
       Act(IntAfter(m, "\"timestep\":"));
     } else if (type == "game_over") {
       ++report_.games_over;
+      over_ = true;
     } else if (type == "error") {
-      if (report_.errors++ == 0) report_.first_error = std::string(m.substr(0, 300));
+      if (over_) {
+        ++report_.errors_after_game_over;  // an action that crossed game_over in flight
+      } else if (report_.errors++ == 0) {
+        report_.first_error = std::string(m.substr(0, 300));
+      }
     }
   }
 
@@ -139,6 +144,7 @@ class LoadClient : public std::enable_shared_from_this<LoadClient> {
   Rng rng_;
   std::deque<std::string> out_;
   bool writing_ = false;
+  bool over_ = false;
 };
 
 }  // namespace

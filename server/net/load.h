@@ -31,7 +31,8 @@ struct LoadReport {
   int games_over = 0;
   uint64_t states = 0;
   uint64_t actions = 0;
-  uint64_t errors = 0;
+  uint64_t errors = 0;                  // errors while a game was on
+  uint64_t errors_after_game_over = 0;  // "not in a game" for actions that crossed game_over
   uint64_t connect_failures = 0;
   std::string first_error;  // the first error message the server sent, if any
   std::string first_connect_error;

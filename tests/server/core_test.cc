@@ -2,6 +2,10 @@
 // lockstep, the step record, and the session protocol logic over a fake connection.
 #include <gtest/gtest.h>
 
+#include <sys/stat.h>
+
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "agents/agent.h"
@@ -427,6 +431,66 @@ TEST(ServerSession, RateLimitDropsExcessWithOneErrorPerSecond) {
   EXPECT_EQ(f.conn->Of("pong").size(), 60u);
 }
 
+TEST(ServerReplayStore, StartUpRecoversCutFilesAndRemovesLeftovers) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::path(testing::TempDir()) / "goat-recover";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  // A crash mid-write: two whole steps and half a third.
+  std::ofstream(dir / "20261218T000000Z_cramped_room_ga.jsonl.part")
+      << R"({"state":{},"score":0})" << "\n" << R"({"state":{},"score":20})" << "\n" << R"({"state":{"pla)";
+  std::ofstream(dir / "20261218T000001Z_cramped_room_gb.jsonl.part") << R"({"sta)";  // nothing whole
+  std::ofstream(dir / ".20261218T000002Z_cramped_room_gc.jsonl.tmp") << "old";        // older version
+  std::ofstream(dir / "20261218T000003Z_cramped_room_gd.jsonl") << R"({"state":{}})" << "\n";
+  ReplayStore store(dir.string(), 1 << 20);
+  store.Recover();
+  EXPECT_FALSE(fs::exists(dir / "20261218T000000Z_cramped_room_ga.jsonl.part"));
+  EXPECT_FALSE(fs::exists(dir / "20261218T000001Z_cramped_room_gb.jsonl.part"));
+  EXPECT_FALSE(fs::exists(dir / ".20261218T000002Z_cramped_room_gc.jsonl.tmp"));
+  std::ifstream in(dir / "20261218T000000Z_cramped_room_ga.jsonl");
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 3u);
+  json end = json::parse(lines[2]);
+  EXPECT_EQ(end["game_over"]["reason"], "interrupted");
+  EXPECT_EQ(end["game_over"]["steps"], 2);
+  EXPECT_EQ(end["game_over"]["score"], 20);
+  // The index lists finished replays, newest first.
+  EXPECT_EQ(store.Newest(10), (std::vector<std::string>{"20261218T000003Z_cramped_room_gd.jsonl",
+                                                        "20261218T000000Z_cramped_room_ga.jsonl"}));
+}
+
+TEST(ServerLobby, LockstepStepsOfOneAddressShareItsBudget) {
+  LobbyFixture f;
+  auto s = f.Connect("10.0.0.9");
+  s->OnText(kBotHello);
+  // Agent against agent: nothing but the budget paces it (config default 4000 steps/s).
+  s->OnText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"agent","agent":"greedy"},{"kind":"agent","agent":"greedy"}],"sync":"lockstep","horizon":2000})");
+  ASSERT_EQ(f.conn->Of("game_start").size(), 1u);
+  f.Advance(f.now + milliseconds(250));
+  const size_t steps = f.conn->Of("state").size();
+  // 4000/s × 0.25 s plus the burst of 400: about 1400.
+  EXPECT_GE(steps, 1300u);
+  EXPECT_LE(steps, 1500u);
+  EXPECT_GT(f.metrics.budget_waits.load(), 0u);
+}
+
+TEST(ServerLobby, OpenSeatExpires) {
+  LobbyFixture f;
+  auto s = f.Connect();
+  s->OnText(R"({"type":"hello","protocol":1,"client":"browser"})");
+  s->OnText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"open"}]})");
+  ASSERT_EQ(f.conn->Of("waiting").size(), 1u);
+  f.Advance(f.now + std::chrono::seconds(119));
+  EXPECT_EQ(f.lobby->num_games(), 1u);
+  f.Advance(f.now + std::chrono::seconds(2));
+  f.lobby->replays().Flush();  // game_over follows the replay's fsync, on the store's thread
+  ASSERT_EQ(f.conn->Of("game_over").size(), 1u);
+  EXPECT_EQ(f.conn->Of("game_over")[0]["reason"], "expired");
+  EXPECT_EQ(f.lobby->num_games(), 0u);
+  EXPECT_EQ(f.metrics.games_expired.load(), 1u);
+}
+
 TEST(ServerProtocol, ParsesEveryClientMessageType) {
   const char* ok[] = {
       R"({"type":"hello","protocol":1,"client":"browser","role":"player","token":"x","id":3})",
@@ -504,6 +568,26 @@ TEST(ServerConfigTest, StrictKeys) {
   EXPECT_TRUE(*c.layouts[0].old_dynamics);
   ASSERT_EQ(c.agents.size(), 1u);
   EXPECT_EQ(c.agents[0].name, "stay");
+  // Bounds are checked against each other; the admin token file must be private and long.
+  EXPECT_THROW(ParseServerConfig(R"({"horizon": 3000})", "c"), InputError);  // over max_horizon
+  EXPECT_THROW(ParseServerConfig(R"({"min_tick_ms": 500, "max_tick_ms": 100})", "c"), InputError);
+  const std::string tf = testing::TempDir() + "/goat-admin-token";
+  {
+    std::ofstream(tf) << std::string(40, 'k') << "\n";
+  }
+  chmod(tf.c_str(), 0644);
+  try {
+    ParseServerConfig(R"({"admin_token_file": ")" + tf + "\"}", "c");
+    FAIL() << "a world-readable token file was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("chmod 600"), std::string::npos);
+  }
+  chmod(tf.c_str(), 0600);
+  EXPECT_EQ(ParseServerConfig(R"({"admin_token_file": ")" + tf + "\"}", "c").admin_token, std::string(40, 'k'));
+  {
+    std::ofstream(tf) << "short\n";
+  }
+  EXPECT_THROW(ParseServerConfig(R"({"admin_token_file": ")" + tf + "\"}", "c"), InputError);
   ServerConfig d = DefaultServerConfig();
   EXPECT_EQ(d.layouts[0].name, "counter_circuit_o_1order");
   EXPECT_TRUE(*d.layouts[0].old_dynamics);
