@@ -20,6 +20,7 @@ inline constexpr size_t kMaxStringChars = 128;
 enum CloseCode : uint16_t {
   kCloseNormal = 1000,
   kCloseGoingAway = 1001,
+  kCloseBadPayload = 1007,  // invalid UTF-8 in a text frame
   kClosePolicy = 1008,
   kCloseTooBig = 1009,
   kCloseInternal = 1011,

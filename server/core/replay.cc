@@ -52,16 +52,17 @@ std::string EndLine(const std::string& reason, int steps, double score, bool tru
 }  // namespace
 
 // Appends a game's steps to its .part file on the game's context (a write(2) into the page
-// cache: no disk wait), hands the end to the store's thread.
+// cache: no disk wait), hands the end to the store's thread. The file is created at the first
+// step, so a game that never starts (an open seat nobody joined) leaves nothing on disk.
 class FileRecorder final : public Recorder {
  public:
-  FileRecorder(ReplayStore& store, int fd, std::string name)
-      : store_(store), fd_(fd), name_(std::move(name)) {}
+  FileRecorder(ReplayStore& store, std::string name) : store_(store), name_(std::move(name)) {}
   ~FileRecorder() override {
     if (fd_ >= 0) ::close(fd_);  // never ended (the server died): recovered at the next start
   }
   void Step(const std::string& line) override {
-    if (fd_ < 0 || truncated_) return;
+    if (truncated_) return;
+    if (fd_ < 0 && !Create()) return;
     if (!store_.Reserve(line.size() + 1, name_)) {
       truncated_ = true;
       return;
@@ -71,12 +72,10 @@ class FileRecorder final : public Recorder {
     if (!WriteAll(fd_, out.data(), out.size())) {
       log::Error("replay_write_failed", {{"replay", name_}, {"error", std::strerror(errno)}});
       truncated_ = true;
-      return;
     }
-    ++steps_;
   }
   void End(const std::string& reason, int steps, double score, std::function<void()> durable) override {
-    if (fd_ < 0) {
+    if (fd_ < 0) {  // nothing was recorded
       if (durable) durable();
       return;
     }
@@ -90,11 +89,24 @@ class FileRecorder final : public Recorder {
   }
 
  private:
+  bool Create() {
+    std::error_code ec;
+    fs::create_directories(store_.dir(), ec);
+    const std::string path = (fs::path(store_.dir()) / (name_ + kPart)).string();
+    fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0640);
+    if (fd_ < 0) {
+      log::Error("replay_open_failed", {{"replay", name_}, {"error", std::strerror(errno)}});
+      store_.failed_.fetch_add(1);
+      truncated_ = true;
+      return false;
+    }
+    return true;
+  }
+
   ReplayStore& store_;
-  int fd_;
   std::string name_;
+  int fd_ = -1;
   bool truncated_ = false;
-  int steps_ = 0;
 };
 
 ReplayStore::ReplayStore(std::string dir, uint64_t quota_bytes)
@@ -203,16 +215,7 @@ std::shared_ptr<Recorder> ReplayStore::Open(const std::string& name) {
       log::Error("replay_quota_reached", {{"replay", name}, {"quota_bytes", quota_}});
     return nullptr;
   }
-  std::error_code ec;
-  fs::create_directories(dir_, ec);
-  const std::string path = (fs::path(dir_) / (name + kPart)).string();
-  int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0640);
-  if (fd < 0) {
-    log::Error("replay_open_failed", {{"replay", name}, {"error", std::strerror(errno)}});
-    failed_.fetch_add(1);
-    return nullptr;
-  }
-  return std::make_shared<FileRecorder>(*this, fd, name);
+  return std::make_shared<FileRecorder>(*this, name);
 }
 
 std::vector<std::string> ReplayStore::Newest(size_t n) const {

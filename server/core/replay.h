@@ -48,8 +48,8 @@ class ReplayStore {
   // Recovers or removes what a crashed run left in the folder (logged), and indexes the
   // finished replays. Called once at start-up.
   void Recover();
-  // A recorder writing the replay `name` (a plain file name ending in .jsonl) as the game runs;
-  // null when the quota is reached or the file cannot be created (logged).
+  // A recorder writing the replay `name` (a plain file name ending in .jsonl) as the game runs
+  // (the file is created at its first step); null when the quota is reached (logged).
   std::shared_ptr<Recorder> Open(const std::string& name);
   // Finished replays, newest first (names start with a UTC time stamp), at most n.
   std::vector<std::string> Newest(size_t n) const;

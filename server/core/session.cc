@@ -90,6 +90,10 @@ void Session::OnTooBig() {
         kCloseTooBig);
 }
 
+void Session::OnInvalidUtf8() {
+  Error(ErrorCode::kBadMessage, "the text frame is not valid UTF-8", std::nullopt, true, kCloseBadPayload);
+}
+
 void Session::OnHelloTimeout() {
   if (hello_ || closed_) return;
   if (auto* m = lobby_.metrics()) m->hello_timeouts.fetch_add(1, std::memory_order_relaxed);

@@ -31,6 +31,8 @@ class Session {
   void OnBinary();
   // A frame larger than the protocol allows: error, then close 1009.
   void OnTooBig();
+  // A text message that is not valid UTF-8: error, then close 1007.
+  void OnInvalidUtf8();
   // No hello arrived in time: error, then close 1008.
   void OnHelloTimeout();
   // The connection is gone (closed by either side or dead): leave any game.

@@ -580,13 +580,29 @@ TEST(Hardening, WebSocketLimitsAndPingFlood) {
     EXPECT_EQ(w.close_code(), kCloseTooBig);
   }
   {
-    WsClient w;  // invalid UTF-8: 1007
+    WsClient w;  // invalid UTF-8: error first, then 1007
     w.Connect(Url(server));
     w.SendText(kBrowserHello);
     (void)ReadType(w, "welcome");
     w.SendText("{\"type\":\"ping\",\"client_ms\":1,\"x\":\"\xc3\x28\"}");
+    json e = ReadType(w, "error");
+    ASSERT_TRUE(e.is_object());
+    EXPECT_NE(e["message"].get<std::string>().find("UTF-8"), std::string::npos);
+    EXPECT_TRUE(e["fatal"].get<bool>());
     EXPECT_FALSE(w.Read(milliseconds(2000)).has_value());
-    EXPECT_EQ(w.close_code(), 1007);
+    EXPECT_EQ(w.close_code(), kCloseBadPayload);
+  }
+  {
+    WsClient w;  // valid multi-byte UTF-8 in a fragmented-looking long message still plays
+    w.Connect(Url(server));
+    w.SendText(kBrowserHello);
+    (void)ReadType(w, "welcome");
+    w.SendText("{\"type\":\"ping\",\"client_ms\":1}");
+    EXPECT_FALSE(ReadType(w, "pong").is_null());
+    w.SendText("{\"type\":\"join\",\"game_id\":\"g\xc3\xa9\xe2\x82\xac\xf0\x9f\x8d\xb2\"}");
+    EXPECT_EQ(ReadType(w, "error")["code"], "no_such_game");  // parsed: valid UTF-8
+    w.SendBinary("\x01");
+    EXPECT_EQ(ReadType(w, "error")["code"], "bad_message");  // binary frames are still refused
   }
   {
     WsClient w;  // ping flood
