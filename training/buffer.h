@@ -35,6 +35,9 @@ struct TrajectoryBuffer {
   // Sizes every array for T steps of N columns (contents unspecified but masks 1, values 0).
   void Allocate(int steps, int columns, int width, int height, int critic_channels, int chunk,
                 bool recurrent);
+  // A buffer of the given columns only (in that order), every array copied; advantages and
+  // returns are left empty (compute them for the selection).
+  TrajectoryBuffer SelectColumns(const std::vector<int>& columns) const;
 };
 
 }  // namespace goat::training

@@ -51,7 +51,7 @@ agents::CheckpointConfig LearnerConfig(const TrainConfig& config, const ov::Layo
 }
 
 MappoTrainer::MappoTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed,
-                           const std::string& algorithm, int critic_channels)
+                           const std::string& algorithm, int critic_channels, int critics)
     : config_(config),
       layout_(ov::Layout::Load(layout, ov::LayoutOptions{config.old_dynamics})),
       seed_(seed) {
@@ -60,42 +60,40 @@ MappoTrainer::MappoTrainer(const TrainConfig& config, const std::string& layout,
     throw InputError("episode_length must be a multiple of chunk_length");
   pool_ = std::make_unique<ThreadPool>(std::max(1, config.threads));
   mappo_ = std::make_unique<Mappo>(config, LearnerConfig(config, layout_, algorithm, seed), critic_channels, seed,
-                                   pool_.get());
+                                   pool_.get(), critics);
   engine_ = std::make_unique<RolloutEngine>(layout_, config.envs, config.episode_length, pool_.get());
 }
 
-IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& partners,
-                                         const std::vector<float>& id_planes,
-                                         const std::function<EpisodePlan(Rng&)>& plan_fn) {
-  IterationStats st;
+std::unique_ptr<nn::ScopedGemmPrecision> MappoTrainer::ScopePrecision(IterationStats& st) {
   // The configured precision for this iteration's products (rollout inference and update), the
   // process's own (fp32) again afterwards.
-  const nn::ScopedGemmPrecision precision(config_.matmul == "bf16" ? nn::GemmPrecision::kBf16
-                                                                   : nn::GemmPrecision::kFp32);
+  auto precision = std::make_unique<nn::ScopedGemmPrecision>(
+      config_.matmul == "bf16" ? nn::GemmPrecision::kBf16 : nn::GemmPrecision::kFp32);
   if (config_.matmul != "fp32") {
-    if (!precision.applied() && !warned_precision_) {
+    if (!precision->applied() && !warned_precision_) {
       std::fprintf(stderr, "warning: matmul \"%s\" needs AVX512_BF16, which this CPU lacks: training in fp32\n",
                    config_.matmul.c_str());
       warned_precision_ = true;
     }
     st.extra["matmul"] = nn::GemmPrecisionName(nn::CurrentGemmPrecision());
   }
-  st.entropy_coef = config_.EntropyCoefAt(static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
-  Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
-  const auto t0 = Clock::now();
-  const EpisodePlan plan = plan_fn(rng);
+  return precision;
+}
+
+RolloutOptions MappoTrainer::CurrentRolloutOptions(const std::vector<float>& id_planes) const {
   RolloutOptions ro;
   ro.shaping_factor = std::max(0.0, 1.0 - static_cast<double>(env_steps_) / config_.shaping_horizon);
   ro.placement_bonus = config_.placement_bonus;
   ro.id_planes = id_planes;
   ro.chunk_length = config_.chunk_length;
   ro.recurrent = config_.recurrent;
-  st.shaping_factor = ro.shaping_factor;
-  const LearnerNets nets = mappo_->nets();
-  last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
+  return ro;
+}
+
+void MappoTrainer::TallyRollout(const RolloutResult& r, IterationStats& st) {
   double sparse = 0, shaped = 0, deliveries = 0;
   int learner_seats = 0;
-  for (const EnvOutcome& o : last_.envs) {
+  for (const EnvOutcome& o : r.envs) {
     sparse += o.sparse;
     deliveries += o.deliveries;
     for (int s = 0; s < 2; ++s)
@@ -104,18 +102,13 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
         ++learner_seats;
       }
   }
-  const double E = static_cast<double>(last_.envs.size());
+  const double E = static_cast<double>(r.envs.size());
   st.sparse_return = sparse / E;
   st.shaped_return = learner_seats ? shaped / learner_seats : 0;
   st.deliveries = deliveries / E;
-  st.inference_s = last_.inference_s;
-  env_steps_ += last_.env_steps;
-  st.rollout_s = Since(t0);
-  const auto t1 = Clock::now();
-  if (before_update_) before_update_(buffer_, st);
-  Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
-  mappo_->ComputeAdvantages(buffer_);
-  const MappoStats ms = mappo_->Update({UpdateTerm{&buffer_, 0, 1.0}}, st.entropy_coef, update_rng);
+}
+
+void MappoTrainer::TallyUpdate(const MappoStats& ms, IterationStats& st) {
   st.policy_loss = ms.policy_loss;
   st.value_loss = ms.value_loss;
   st.entropy = ms.entropy;
@@ -123,6 +116,30 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   st.clip_fraction = ms.clip_fraction;
   st.actor_grad_norm = ms.actor_grad_norm;
   st.critic_grad_norm = ms.critic_grad_norm;
+}
+
+IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& partners,
+                                         const std::vector<float>& id_planes,
+                                         const std::function<EpisodePlan(Rng&)>& plan_fn) {
+  IterationStats st;
+  const auto precision = ScopePrecision(st);
+  st.entropy_coef = config_.EntropyCoefAt(static_cast<double>(env_steps_) / static_cast<double>(config_.env_steps));
+  Rng rng = Rng(seed_).Fork(1000 + static_cast<uint64_t>(iteration_));
+  const auto t0 = Clock::now();
+  const EpisodePlan plan = plan_fn(rng);
+  const RolloutOptions ro = CurrentRolloutOptions(id_planes);
+  st.shaping_factor = ro.shaping_factor;
+  const LearnerNets nets = mappo_->nets();
+  last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
+  TallyRollout(last_, st);
+  st.inference_s = last_.inference_s;
+  env_steps_ += last_.env_steps;
+  st.rollout_s = Since(t0);
+  const auto t1 = Clock::now();
+  if (before_update_) before_update_(buffer_, st);
+  Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
+  mappo_->ComputeAdvantages(buffer_);
+  TallyUpdate(mappo_->Update({UpdateTerm{&buffer_, 0, 1.0}}, st.entropy_coef, update_rng), st);
   st.update_s = Since(t1);
   ++iteration_;
   st.iteration = iteration_;

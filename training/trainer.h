@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "agents/checkpoint.h"
+#include "agents/nn/gemm.h"
 #include "game/overcooked.h"
 #include "game/thread_pool.h"
 #include "training/buffer.h"
@@ -60,7 +61,7 @@ class MappoTrainer : public Trainer {
  public:
   // critic_channels: 52, or 54 with policy-id planes.
   MappoTrainer(const TrainConfig& config, const std::string& layout, uint64_t seed, const std::string& algorithm,
-               int critic_channels);
+               int critic_channels, int critics = 1);
 
   int64_t iteration() const override { return iteration_; }
   int64_t env_steps() const override { return env_steps_; }
@@ -85,6 +86,13 @@ class MappoTrainer : public Trainer {
   // One iteration around a plan: rollout with the learner, advantages, update, counters.
   IterationStats IterateWith(const std::vector<PartnerPolicy*>& partners, const std::vector<float>& id_planes,
                              const std::function<EpisodePlan(Rng&)>& plan);
+  // The pieces of an iteration, for algorithms with rollouts of their own (CoMeDi): the matmul
+  // precision for this iteration (noted in the stats), the rollout options at the current env
+  // steps, the returns of a rollout, the updater's figures.
+  std::unique_ptr<nn::ScopedGemmPrecision> ScopePrecision(IterationStats& st);
+  RolloutOptions CurrentRolloutOptions(const std::vector<float>& id_planes) const;
+  static void TallyRollout(const RolloutResult& r, IterationStats& st);
+  static void TallyUpdate(const MappoStats& ms, IterationStats& st);
   // Extra state an algorithm keeps in trainer.json.
   virtual nlohmann::json ExtraState() const { return nlohmann::json::object(); }
   virtual void LoadExtraState(const nlohmann::json&) {}

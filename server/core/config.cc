@@ -99,7 +99,10 @@ ServerConfig DefaultServerConfig() {
     if (std::strlen(t) < 32) throw InputError("$GOAT_ADMIN_TOKEN must be at least 32 random characters");
     c.admin_token = t;
   }
-  if (const char* t = std::getenv("GOAT_BOT_TOKEN"); t && *t) c.bot_token = t;
+  if (const char* t = std::getenv("GOAT_BOT_TOKEN"); t && *t) {
+    if (std::strlen(t) < 32) throw InputError("$GOAT_BOT_TOKEN must be at least 32 random characters");
+    c.bot_token = t;
+  }
   return c;
 }
 
@@ -119,6 +122,7 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.bots = Bool(v, source, k);
     } else if (k == "bot_token") {
       c.bot_token = Str(v, source, k);
+      if (c.bot_token.size() < 32) Fail(source, k, "must be at least 32 random characters");
     } else if (k == "admin_token_file") {
       // A file only the server's user may read (spec §5.5): the admin token on its first line.
       const std::string path = Str(v, source, k);
@@ -275,7 +279,10 @@ std::string EnsureBotToken(ServerConfig& config) {
   namespace fs = std::filesystem;
   const std::string& path = config.bot_token_file;
   if (path.empty()) throw InputError("bots are on but neither bot_token nor bot_token_file is set");
-  {
+  struct stat st{};
+  if (::stat(path.c_str(), &st) == 0) {
+    if ((st.st_mode & 077) != 0)
+      throw InputError("the bot token file " + path + " must not be readable by group or others (chmod 600)");
     std::ifstream in(path);
     std::string token;
     if (in && std::getline(in, token) && token.size() >= 32) {

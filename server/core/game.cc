@@ -516,7 +516,7 @@ void Game::Broadcast(const std::string& plain, const std::string& detailed, bool
   }
 }
 
-void Game::Finish(const std::string& reason, const Viewer* leaver) {
+void Game::Finish(const std::string& reason, const Viewer* leaver, const std::string& record_reason) {
   if (phase_ == Phase::kOver) return;
   const bool was_running = phase_ == Phase::kRunning;
   phase_ = Phase::kOver;
@@ -542,7 +542,8 @@ void Game::Finish(const std::string& reason, const Viewer* leaver) {
   }
   const std::string kinds = SeatKindsText();
   log::Info("game_end", {{"game", config_.id}, {"layout", config_.layout->name()}, {"seats", kinds},
-                         {"reason", reason}, {"steps", state_.timestep}, {"score", score_},
+                         {"reason", record_reason.empty() ? reason : record_reason},
+                         {"steps", state_.timestep}, {"score", score_},
                          {"recorded", config_.recorder != nullptr},
                          {"deadline_misses", deadline_misses_}, {"late_ticks", late_ticks_}});
   // game_over goes out only once the replay is durable (file and folder fsync'd).
@@ -551,7 +552,7 @@ void Game::Finish(const std::string& reason, const Viewer* leaver) {
   };
   if (config_.recorder) {
     std::shared_ptr<Recorder> rec = std::move(config_.recorder);
-    rec->End(reason, state_.timestep, score_, std::move(send));
+    rec->End(record_reason.empty() ? reason : record_reason, state_.timestep, score_, std::move(send));
   } else {
     send();
   }
@@ -575,7 +576,7 @@ bool Game::RemoveViewer(const Viewer* viewer, bool send_left) {
     // The leaver hears `left` only if it asked to leave (a dropped connection hears nothing).
     std::shared_ptr<Viewer> keep = it->viewer;
     if (!send_left) viewers_.erase(it);
-    Finish("left", keep.get());
+    Finish("left", keep.get(), send_left ? "leave" : "disconnect");
     if (send_left) {
       auto again = std::find_if(viewers_.begin(), viewers_.end(),
                                 [&](const ViewerEntry& e) { return e.viewer.get() == viewer; });

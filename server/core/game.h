@@ -157,7 +157,9 @@ class Game {
   // Steps a complete lockstep set now if the step budget allows, else waits for it.
   void LockstepStep(TimePoint now);
   std::string SeatKindsText() const;  // "human,agent"
-  void Finish(const std::string& reason, const Viewer* leaver);
+  // reason: what game_over says; record_reason (default: reason): what the replay and the log
+  // say ("leave" or "disconnect" where the players hear "left").
+  void Finish(const std::string& reason, const Viewer* leaver, const std::string& record_reason = "");
   ViewerEntry* FindViewer(const Viewer* v);
   const ViewerEntry* FindViewer(const Viewer* v) const;
 

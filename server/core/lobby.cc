@@ -86,13 +86,31 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     return fail(ErrorCode::kBadMessage, "field 'tick_ms': from " + std::to_string(config_.min_tick_ms) +
                                             " to " + std::to_string(config_.max_tick_ms) +
                                             " on this server");
-  const bool record = creator_is_bot ? config_.record_bot_games : config_.record_free_play;
+  // Free play records games a person plays in (the creator's seat or an open one); a browser's
+  // agent-vs-agent game is only watched.
+  const bool record = creator_is_bot ? config_.record_bot_games : config_.record_free_play && (me > 0 || open > 0);
   if (m.record && *m.record != record)
     return fail(ErrorCode::kNotAllowed,
                 std::string("field 'record': this server decides what is recorded, and ") +
                     (creator_is_bot ? "bot games are " : "free-play games are ") +
                     (record ? "recorded" : "not recorded"));
 
+  {
+    // The caps first: a refused create must not cost a checkpoint load.
+    std::lock_guard<std::mutex> lock(mu_);
+    if (static_cast<int>(games_.size()) >= config_.max_games ||
+        games_per_address_[address] >= config_.max_games_per_ip) {
+      if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
+      log::Limited(log::Level::kWarn, "refused", address,
+                   {{"what", "game"}, {"why", static_cast<int>(games_.size()) >= config_.max_games ? "max_games" : "max_games_per_ip"},
+                    {"address", address}});
+      return fail(ErrorCode::kCapacity, static_cast<int>(games_.size()) >= config_.max_games
+                                            ? "the server is full (" + std::to_string(config_.max_games) +
+                                                  " games); try again shortly"
+                                            : "this address already has " + std::to_string(config_.max_games_per_ip) +
+                                                  " games running; finish one first");
+    }
+  }
   std::vector<std::pair<std::string, std::unique_ptr<agents::Agent>>> made(m.seats.size());
   for (size_t i = 0; i < m.seats.size(); ++i) {
     if (m.seats[i].kind != SeatKindSpec::kAgent) continue;
@@ -128,13 +146,13 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     return fail(ErrorCode::kBadLayout, "layout '" + m.layout + "' is not a two-player layout");
   if (static_cast<int>(games_.size()) >= config_.max_games) {
     if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-    log::Warn("refused", {{"what", "game"}, {"why", "max_games"}, {"address", address}});
+    log::Limited(log::Level::kWarn, "refused", address, {{"what", "game"}, {"why", "max_games"}, {"address", address}});
     return fail(ErrorCode::kCapacity, "the server is full (" + std::to_string(config_.max_games) +
                                           " games); try again shortly");
   }
   if (games_per_address_[address] >= config_.max_games_per_ip) {
     if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-    log::Warn("refused", {{"what", "game"}, {"why", "max_games_per_ip"}, {"address", address}});
+    log::Limited(log::Level::kWarn, "refused", address, {{"what", "game"}, {"why", "max_games_per_ip"}, {"address", address}});
     return fail(ErrorCode::kCapacity, "this address already has " +
                                           std::to_string(config_.max_games_per_ip) +
                                           " games running; finish one first");
@@ -273,6 +291,7 @@ std::string Lobby::LobbyJson() const {
   for (const auto& l : config_.layouts)
     j["layouts"].push_back({{"name", l.name}, {"title", LayoutTitle(l.name)}});
   j["agents"] = nlohmann::json::array();
+  if (!config_.free_play) return j.dump();  // a study deployment: nothing about agents or games
   for (const auto& a : config_.agents)
     j["agents"].push_back({{"name", a.name}, {"label", a.label}, {"layouts", a.layouts}});
   j["open_games"] = nlohmann::json::array();

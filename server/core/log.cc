@@ -4,6 +4,8 @@
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <chrono>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <stdexcept>
@@ -99,6 +101,40 @@ void Event(Level level, std::string_view event, const Fields& fields) {
     for (const auto& [k, v] : fields) line += " " + k + "=" + TextValue(v);
   }
   logger->log(ToSpd(level), "{}", line);
+}
+
+void Limited(Level level, std::string_view event, std::string_view key, Fields fields, double per_second) {
+  if (!Enabled(level)) return;
+  struct Bucket {
+    double tokens;
+    std::chrono::steady_clock::time_point last;
+    uint64_t suppressed = 0;
+  };
+  static std::mutex mu;
+  static std::map<std::string, Bucket> buckets;
+  const auto now = std::chrono::steady_clock::now();
+  uint64_t suppressed = 0;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    if (buckets.size() > 10000) buckets.clear();  // bounded whatever the number of addresses
+    std::string k(event);
+    k += '|';
+    k += key;
+    auto [it, fresh] = buckets.try_emplace(k, Bucket{per_second, now, 0});
+    Bucket& b = it->second;
+    if (!fresh)
+      b.tokens = std::min(per_second, b.tokens + per_second * std::chrono::duration<double>(now - b.last).count());
+    b.last = now;
+    if (b.tokens < 1) {
+      ++b.suppressed;
+      return;
+    }
+    b.tokens -= 1;
+    suppressed = b.suppressed;
+    b.suppressed = 0;
+  }
+  if (suppressed) fields.emplace_back("suppressed", suppressed);
+  Event(level, event, fields);
 }
 
 }  // namespace goat::server::log

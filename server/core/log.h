@@ -22,6 +22,11 @@ void Configure(const std::string& level, const std::string& format, std::ostream
 bool Enabled(Level level);
 void Event(Level level, std::string_view event, const Fields& fields = {});
 
+// At most `per_second` lines a second for this (event, key) — key is usually the client's
+// address — so that an attacker cannot flood the log; the next line that passes carries
+// "suppressed": the count left out since the last one.
+void Limited(Level level, std::string_view event, std::string_view key, Fields fields, double per_second = 2);
+
 inline void Debug(std::string_view e, const Fields& f = {}) { Event(Level::kDebug, e, f); }
 inline void Info(std::string_view e, const Fields& f = {}) { Event(Level::kInfo, e, f); }
 inline void Warn(std::string_view e, const Fields& f = {}) { Event(Level::kWarn, e, f); }

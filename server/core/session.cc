@@ -70,7 +70,7 @@ bool Session::RateOk(bool is_action) {
   if (auto* m = lobby_.metrics()) m->rate_limited.fetch_add(1, std::memory_order_relaxed);
   if (now - last_rate_error_ >= std::chrono::seconds(1)) {
     last_rate_error_ = now;
-    log::Info("rate_limited", {{"address", address_}, {"conn", conn_id_.substr(0, 8)}});
+    log::Limited(log::Level::kInfo, "rate_limited", address_, {{"address", address_}});
     Error(ErrorCode::kRateLimited, "too many messages; excess is dropped", std::nullopt, false);
   }
   return false;
@@ -97,7 +97,7 @@ void Session::OnInvalidUtf8() {
 void Session::OnHelloTimeout() {
   if (hello_ || closed_) return;
   if (auto* m = lobby_.metrics()) m->hello_timeouts.fetch_add(1, std::memory_order_relaxed);
-  log::Info("hello_timeout", {{"address", address_}});
+  log::Limited(log::Level::kInfo, "hello_timeout", address_, {{"address", address_}});
   Error(ErrorCode::kNotHello, "no hello within " + std::to_string(lobby_.config().hello_timeout_ms) + " ms",
         std::nullopt, true);
 }
@@ -170,7 +170,7 @@ void Session::Handle(const ClientMessage& m) {
       }
       if (cfg.bot_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.bot_token)) {
         if (auto* mt = lobby_.metrics()) mt->refused_auth.fetch_add(1, std::memory_order_relaxed);
-        log::Warn("refused", {{"what", "bot"}, {"why", "bad token"}, {"address", address_}});
+        log::Limited(log::Level::kWarn, "refused", address_, {{"what", "bot"}, {"why", "bad token"}, {"address", address_}});
         Error(ErrorCode::kUnauthorized,
               "a valid bot token is required (the server's bot_token; `goat serve` writes it to "
               "its bot_token_file)",
@@ -181,7 +181,7 @@ void Session::Handle(const ClientMessage& m) {
     } else if (m.client == "admin") {
       if (cfg.admin_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.admin_token)) {
         if (auto* mt = lobby_.metrics()) mt->refused_auth.fetch_add(1, std::memory_order_relaxed);
-        log::Warn("refused", {{"what", "admin"}, {"why", "bad token"}, {"address", address_}});
+        log::Limited(log::Level::kWarn, "refused", address_, {{"what", "admin"}, {"why", "bad token"}, {"address", address_}});
         Error(ErrorCode::kUnauthorized, "a valid admin token is required", m.id, true);
         return;
       }

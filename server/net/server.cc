@@ -120,6 +120,17 @@ std::string ContainedFile(const std::filesystem::path& root, const std::string& 
 
 bool StartsWith(std::string_view s, std::string_view p) { return s.substr(0, p.size()) == p; }
 
+// The key a client's budgets are counted under: an IPv4 address (also when it arrives IPv4-mapped
+// in IPv6), or an IPv6 address's /64 network (one subscriber's usual allocation).
+std::string AddressKey(const asio::ip::address& a) {
+  if (a.is_v4()) return a.to_string();
+  const asio::ip::address_v6 v6 = a.to_v6();
+  if (v6.is_v4_mapped()) return asio::ip::make_address_v4(asio::ip::v4_mapped, v6).to_string();
+  auto bytes = v6.to_bytes();
+  for (size_t i = 8; i < bytes.size(); ++i) bytes[i] = 0;
+  return asio::ip::address_v6(bytes).to_string() + "/64";
+}
+
 std::string Lower(std::string_view s) {
   std::string out(s);
   for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -144,7 +155,7 @@ std::string ForwardedFor(std::string_view header, const std::vector<std::string>
     beast::error_code ec;
     auto a = asio::ip::make_address(*it, ec);
     if (ec) return {};
-    const std::string norm = a.to_string();
+    const std::string norm = AddressKey(a);
     if (std::find(trusted.begin(), trusted.end(), norm) == trusted.end()) return norm;
   }
   return {};
@@ -317,6 +328,7 @@ struct Server::Impl {
   // Moves a slot from the proxy to the forwarded client address; false when that address is
   // at its cap (the slot is then released).
   bool RekeyConnection(const std::string& to);
+  void ReleasePerIp(const std::string& ip);
   void Forget(uint64_t id);
   bool IsTrustedProxy(const std::string& ip) const {
     return std::find(config.trusted_proxies.begin(), config.trusted_proxies.end(), ip) !=
@@ -364,26 +376,32 @@ struct Server::Impl {
 // One connection's place under the caps; released when the last owner goes.
 class ConnSlot {
  public:
-  ConnSlot(Server::Impl& server, std::string ip, bool per_ip)
-      : server_(server), ip_(std::move(ip)), per_ip_(per_ip) {}
-  ~ConnSlot() { server_.ReleaseConnection(ip_, per_ip_); }
+  // proxied: the peer is a trusted proxy; its clients are counted per address once each request
+  // names them (Rekey).
+  ConnSlot(Server::Impl& server, std::string ip, bool proxied)
+      : server_(server), ip_(std::move(ip)), counted_(!proxied), proxied_(proxied) {}
+  ~ConnSlot() { server_.ReleaseConnection(ip_, counted_); }
   ConnSlot(const ConnSlot&) = delete;
   ConnSlot& operator=(const ConnSlot&) = delete;
   const std::string& ip() const { return ip_; }
-  bool per_ip() const { return per_ip_; }
-  // Behind a trusted proxy: count the connection against the forwarded address from now on.
+  bool proxied() const { return proxied_; }
+  // Behind a trusted proxy: count the connection against the forwarded address of the current
+  // request (a proxy may reuse one upstream connection for several clients).
   bool Rekey(const std::string& to) {
-    if (per_ip_ || to.empty()) return true;
+    if (!proxied_ || to.empty()) return true;
+    if (counted_ && to == ip_) return true;
     if (!server_.RekeyConnection(to)) return false;
+    if (counted_) server_.ReleasePerIp(ip_);
     ip_ = to;
-    per_ip_ = true;
+    counted_ = true;
     return true;
   }
 
  private:
   Server::Impl& server_;
   std::string ip_;
-  bool per_ip_;
+  bool counted_;
+  bool proxied_;
 };
 
 // One WebSocket connection: read loop, bounded send queue, close handshake.
@@ -396,6 +414,7 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
         ip_(slot_->ip()),
         id_(id),
         public_id_(RandomHex128()),
+        log_id_(RandomHex128().substr(0, 8)),
         hello_timer_(ws_.get_executor()) {}
   ~WsConnection() override { server_.metrics.connections.fetch_sub(1, std::memory_order_relaxed); }
 
@@ -421,7 +440,7 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
       }
       if (++pings_ == 21) {
         server_.metrics.rate_limited.fetch_add(1, std::memory_order_relaxed);
-        log::Warn("refused", {{"what", "ws_pings"}, {"why", "more than 20 pings a second"}, {"address", ip_}});
+        log::Limited(log::Level::kWarn, "refused", ip_, {{"what", "ws_pings"}, {"why", "more than 20 pings a second"}, {"address", ip_}});
         Close(kClosePolicy, "too many pings");
       }
     });
@@ -459,7 +478,7 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
   void OnAccept(beast::error_code ec) {
     if (ec) return Gone();
     session_ = std::make_unique<Session>(*server_.lobby, weak_from_this(), public_id_, ip_);
-    log::Info("connection_open", {{"address", ip_}, {"conn", public_id_.substr(0, 8)}});
+    log::Limited(log::Level::kInfo, "connection_open", ip_, {{"address", ip_}, {"conn", log_id_}}, 5);
     hello_timer_.expires_after(std::chrono::milliseconds(server_.config.hello_timeout_ms));
     hello_timer_.async_wait([self = shared_from_this()](beast::error_code tec) {
       if (tec || self->gone_ || !self->session_ || self->session_->hello_received()) return;
@@ -550,8 +569,8 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     beast::error_code ignored;
     hello_timer_.cancel();
     if (session_) {
-      log::Info("connection_close", {{"address", ip_}, {"conn", public_id_.substr(0, 8)},
-                                     {"reason", close_reason_.empty() ? "closed" : close_reason_}});
+      log::Limited(log::Level::kInfo, "connection_close", ip_, {{"address", ip_}, {"conn", log_id_},
+                                     {"reason", close_reason_.empty() ? "closed" : close_reason_}}, 5);
       session_->OnClosed();
     }
     server_.Forget(id_);
@@ -567,6 +586,7 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
   std::string ip_;
   uint64_t id_;
   std::string public_id_;
+  std::string log_id_;  // names the connection in the log only (not linkable to its player id)
   asio::steady_timer hello_timer_;
   std::string close_reason_;
   TimePoint ping_window_{};
@@ -614,7 +634,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     }
     if (ec) {
       server_.metrics.http_errors.fetch_add(1, std::memory_order_relaxed);
-      log::Info("http_bad_request", {{"address", slot_->ip()}, {"error", ec.message()}});
+      log::Limited(log::Level::kInfo, "http_bad_request", slot_->ip(), {{"address", slot_->ip()}, {"error", ec.message()}});
       return Reply(Simple(11, false, http::status::bad_request, "bad request: " + ec.message() + "\n"));
     }
     Request req = parser_->release();
@@ -622,12 +642,12 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     auto te = req[http::field::transfer_encoding];
     if (!te.empty() && (Lower(te) != "chunked" || req.count(http::field::content_length) > 0)) {
       server_.metrics.http_errors.fetch_add(1, std::memory_order_relaxed);
-      log::Info("http_bad_request", {{"address", slot_->ip()}, {"error", "transfer coding"}});
+      log::Limited(log::Level::kInfo, "http_bad_request", slot_->ip(), {{"address", slot_->ip()}, {"error", "transfer coding"}});
       return Reply(Simple(req.version(), false, http::status::bad_request,
                           "unsupported transfer coding\n"));
     }
-    if (!slot_->per_ip()) {
-      // From a trusted proxy: the client is the forwarded address.
+    if (slot_->proxied()) {
+      // From a trusted proxy: the client is the forwarded address of this request.
       const std::string client = ForwardedFor(req["X-Forwarded-For"], server_.config.trusted_proxies);
       if (client.empty() || !slot_->Rekey(client)) {
         server_.metrics.refused_connections.fetch_add(1, std::memory_order_relaxed);
@@ -641,7 +661,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       // Origin: a browser page must come from one of the configured origins (bots send none).
       auto origin = req[http::field::origin];
       if (!origin.empty() && !server_.OriginAllowed(origin)) {
-        log::Warn("refused", {{"what", "websocket"}, {"why", "origin"}, {"origin", std::string(origin)},
+        log::Limited(log::Level::kWarn, "refused", slot_->ip(), {{"what", "websocket"}, {"why", "origin"},
+                              {"origin", std::string(origin.substr(0, 100))},
                               {"address", slot_->ip()}});
         return Reply(Simple(req.version(), false, http::status::forbidden, "origin not allowed\n"));
       }
@@ -682,7 +703,13 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   }
   static Response Simple(const Request& req, http::status status, std::string body,
                          const char* type = "text/plain; charset=utf-8") {
-    return Simple(req.version(), req.keep_alive(), status, std::move(body), type);
+    Response res = Simple(req.version(), req.keep_alive(), status, std::move(body), type);
+    if (req.method() == http::verb::head) {  // the headers of a GET, and no body
+      const auto n = res.body().size();
+      res.body().clear();
+      res.content_length(n);
+    }
+    return res;
   }
 
   // Streams a file from disk (never read whole into memory); `rel` must stay inside `root`
@@ -736,6 +763,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   }
 
   void Handle(const Request& req) {
+    head_ = req.method() == http::verb::head;
     if (req.method() != http::verb::get && req.method() != http::verb::head)
       return Reply(Simple(req, http::status::method_not_allowed, "only GET and HEAD\n"));
     std::string target(req.target());
@@ -812,7 +840,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       self->DoRead();
     };
     stream_.expires_after(std::chrono::seconds(60));  // a slow reader of a large replay
-    if (head) {
+    if (head || head_) {
+      head_ = false;
       auto sr = std::make_shared<http::response_serializer<Body>>(*sp);
       http::async_write_header(stream_, *sr, [sr, done](beast::error_code ec, size_t n) { done(ec, n); });
     } else {
@@ -825,6 +854,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   std::unique_ptr<ConnSlot> slot_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
+  bool head_ = false;  // the request being answered is a HEAD: headers only
 };
 
 void Server::Impl::DoAccept() {
@@ -846,14 +876,15 @@ void Server::Impl::DoAccept() {
     }
     beast::error_code ep_ec;
     auto ep = socket.remote_endpoint(ep_ec);
-    const std::string ip = ep_ec ? "?" : ep.address().to_string();
-    const bool count_ip = !IsTrustedProxy(ip);
+    const std::string ip = ep_ec ? "?" : AddressKey(ep.address());
+    const bool proxied = IsTrustedProxy(ip);
+    const bool count_ip = !proxied;
     if (!AdmitConnection(ip, count_ip)) {
       metrics.refused_connections.fetch_add(1, std::memory_order_relaxed);
       beast::error_code ignored;
       socket.close(ignored);  // at its cap: closed at once, costing nothing to keep
     } else {
-      std::make_shared<HttpSession>(*this, std::move(socket), std::make_unique<ConnSlot>(*this, ip, count_ip))->Run();
+      std::make_shared<HttpSession>(*this, std::move(socket), std::make_unique<ConnSlot>(*this, ip, proxied))->Run();
     }
     DoAccept();
   });
@@ -900,6 +931,11 @@ bool Server::Impl::RekeyConnection(const std::string& to) {
   return true;
 }
 
+void Server::Impl::ReleasePerIp(const std::string& ip) {
+  std::lock_guard<std::mutex> lock(conn_mu);
+  if (--per_ip[ip] <= 0) per_ip.erase(ip);
+}
+
 void Server::Impl::Forget(uint64_t id) {
   std::lock_guard<std::mutex> lock(conn_mu);
   connections.erase(id);
@@ -919,7 +955,7 @@ Server::Impl::Auth Server::Impl::CheckAdmin(std::string_view authorization, cons
   if (ConstantTimeEqual(given, config.admin_token)) return Auth::kOk;
   ++fails;
   metrics.refused_auth.fetch_add(1, std::memory_order_relaxed);
-  log::Warn("refused", {{"what", "admin"}, {"why", "bad token"}, {"address", ip}, {"failures_this_minute", fails}});
+  log::Limited(log::Level::kWarn, "refused", ip, {{"what", "admin"}, {"why", "bad token"}, {"address", ip}, {"failures_this_minute", fails}});
   if (auth_failures.size() > 4096) auth_failures.clear();
   return Auth::kDenied;
 }
@@ -937,6 +973,8 @@ void Server::Impl::Shutdown() {
   lobby->EndAll("server_shutdown");
   for (int i = 0; i < 200 && lobby->num_games() > 0; ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  // Recorded games send game_over once their replay is durable: let that happen first.
+  lobby->replays().Flush();
   std::vector<std::shared_ptr<WsConnection>> open;
   {
     std::lock_guard<std::mutex> lock(conn_mu);
@@ -983,9 +1021,20 @@ int Server::Start() {
   // Connections never outgrow the descriptors: keep 64 for replays, logs and the listener.
   rlimit nofile{};
   s.max_connections = s.config.max_connections;
-  if (getrlimit(RLIMIT_NOFILE, &nofile) == 0 && nofile.rlim_cur != RLIM_INFINITY)
-    s.max_connections = static_cast<int>(std::min<rlim_t>(
-        static_cast<rlim_t>(s.config.max_connections), nofile.rlim_cur > 128 ? nofile.rlim_cur - 64 : 64));
+  // Each connection may hold a second descriptor (a file being sent) and each recorded game one:
+  // the cap leaves room for both, 64 more for the rest. The soft limit is raised to the hard one.
+  if (getrlimit(RLIMIT_NOFILE, &nofile) == 0) {
+    if (nofile.rlim_cur < nofile.rlim_max) {
+      rlimit raised = nofile;
+      raised.rlim_cur = nofile.rlim_max;
+      if (setrlimit(RLIMIT_NOFILE, &raised) == 0) nofile = raised;
+    }
+    if (nofile.rlim_cur != RLIM_INFINITY) {
+      const rlim_t spare = static_cast<rlim_t>(64 + s.config.max_games);
+      const rlim_t fit = nofile.rlim_cur > spare + 32 ? (nofile.rlim_cur - spare) / 2 : 16;
+      s.max_connections = static_cast<int>(std::min<rlim_t>(static_cast<rlim_t>(s.config.max_connections), fit));
+    }
+  }
   s.origins = s.config.allowed_origins;
   if (s.origins.empty()) {
     const std::string p = ":" + std::to_string(s.port);

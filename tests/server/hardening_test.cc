@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -303,6 +304,63 @@ TEST(Hardening, RecordingStopsAtTheQuotaAndTheReplaySaysSo) {
   ASSERT_EQ(lines.size(), 6u);  // 5 steps of 1000 bytes fit, then the end line
   EXPECT_TRUE(json::parse(lines.back())["game_over"]["truncated"].get<bool>());
   EXPECT_NE(logged.str().find("replay_quota_reached"), std::string::npos);
+}
+
+TEST(Hardening, ReplaysSayWhyTheGameEndedAndShutdownStillDeliversGameOver) {
+  ServerConfig c = Config("reasons");
+  auto server = std::make_unique<Server>(c);
+  server->Start();
+  const std::string create =
+      R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}],"tick_ms":50})";
+  auto play = [&](WsClient& w) {
+    w.Connect(Url(*server));
+    w.SendText(kBrowserHello);
+    (void)ReadType(w, "welcome");
+    w.SendText(create);
+    ASSERT_FALSE(ReadType(w, "game_start").is_null());
+    ASSERT_FALSE(ReadType(w, "state").is_null());
+  };
+  WsClient leaver, dropper, stayer;
+  play(leaver);
+  leaver.SendText(R"({"type":"leave"})");
+  EXPECT_EQ(ReadType(leaver, "game_over")["reason"], "left");
+  play(dropper);
+  dropper.Abort();
+  play(stayer);
+  std::thread stop([&] {
+    server->Stop();
+    server->Wait(false);
+  });
+  // The recorded game's game_over comes after its replay's fsync, and still before the close.
+  EXPECT_EQ(ReadType(stayer, "game_over")["reason"], "server_shutdown");
+  stop.join();
+  server.reset();
+  std::multiset<std::string> reasons;
+  for (const auto& e : fs::directory_iterator(c.replays_dir)) {
+    ASSERT_EQ(e.path().extension(), ".jsonl") << e.path();
+    reasons.insert(json::parse(Lines(e.path()).back())["game_over"]["reason"].get<std::string>());
+  }
+  EXPECT_EQ(reasons, (std::multiset<std::string>{"leave", "disconnect", "server_shutdown"}));
+}
+
+TEST(Hardening, HeadHasNoBodyAndAStudyServerNamesNoAgents) {
+  ServerConfig c = Config("head");
+  c.free_play = false;
+  Server server(c);
+  const int port = server.Start();
+  int fd = RawConnect(port);
+  SendAll(fd, "HEAD /healthz HTTP/1.1\r\nHost: x\r\n\r\nGET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+  std::string r = ReadFor(fd, 2000);
+  close(fd);
+  // Two responses: the HEAD's headers (no body), then the GET's with its body once.
+  EXPECT_EQ(r.rfind("HTTP/1.1 200", 0), 0u) << r;
+  const size_t second = r.find("HTTP/1.1 200", 10);
+  ASSERT_NE(second, std::string::npos) << r;
+  EXPECT_EQ(r.substr(0, second).find("status"), std::string::npos) << "HEAD sent a body: " << r;
+  EXPECT_NE(r.substr(second).find("{\"status\":\"ok\"}"), std::string::npos);
+  std::string lobby = Http(port, "/api/lobby");
+  EXPECT_NE(lobby.find("\"agents\":[]"), std::string::npos) << lobby;
+  EXPECT_EQ(lobby.find("greedy"), std::string::npos) << lobby;
 }
 
 // ---- 2. Descriptor exhaustion ----
