@@ -274,8 +274,8 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   plan.human_data = a.human_data.empty() ? "" : fs::absolute(a.human_data).string();
   if (plan.preset == "smoke") plan.bc_epochs = 2;
   for (const std::string& m : plan.methods)
-    if (m != "fcp" && m != "mep" && m != "gamma" && m != "goat" && m != "minimax" && m != "bcrl")
-      throw InputError("--methods: fcp, mep, gamma, goat, minimax, bcrl; not " + m);
+    if (m != "fcp" && m != "mep" && m != "comedi" && m != "gamma" && m != "goat" && m != "minimax" && m != "bcrl")
+      throw InputError("--methods: fcp, mep, comedi, gamma, goat, minimax, bcrl; not " + m);
   if (std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end() && a.human_data.empty())
     throw InputError("--methods bcrl needs --human-data (human games of the layout, as goat train bc reads them)");
   training::PipelineOptions o;
@@ -399,7 +399,7 @@ Runner RegisterReproduce(CLI::App& app) {
   oc->add_option("--matmul", a->matmul, "convolution products: fp32 or bf16 (default: the presets')")
       ->check(CLI::IsMember({"fp32", "bf16"}));
   oc->add_option("--seeds", a->seeds, "cooperator seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
-  oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep gamma goat minimax)")->delimiter(',');
+  oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep comedi gamma goat minimax)")->delimiter(',');
   oc->add_option("--gate", a->gate,
                  "self-play return the SP and MEP finals must reach before cooperators train (default: the preset's; "
                  "0: none)")->check(CLI::Range(0.0, 1e6));

@@ -42,8 +42,9 @@ void RegisterTrainPop(CLI::App& train, std::function<int()>& runner) {
   CLI::App* p = train.add_subcommand(
       "pop", "A partner population: self-play seeds (FCP pool) or MEP; runs under --out/runs, members under "
              "--out/members, index in --out/population.json");
-  p->add_option("--method", a->request.method, "sp (independent self-play seeds) or mep (maximum-entropy population)")
-      ->capture_default_str()->check(CLI::IsMember({"sp", "mep"}));
+  p->add_option("--method", a->request.method, "sp (independent self-play seeds), mep (maximum-entropy population) or comedi (conventions "
+                "trained serially with cross-play minimisation and mixed play)")
+      ->capture_default_str()->check(CLI::IsMember({"sp", "mep", "comedi"}));
   p->add_option("--layout", a->request.layout, "layout (bundled name)");
   p->add_option("--preset", a->request.preset,
                  "population preset (sp: fast_sp, paper_sp, smoke_sp; mep: fast_mep, paper_mep, smoke_mep) or JSON file; "
@@ -53,6 +54,12 @@ void RegisterTrainPop(CLI::App& train, std::function<int()>& runner) {
   p->add_option("--held-out", a->request.held_out,
                  "sp: the last seeds kept out of the pool for evaluation (default 1; mep: 0)")
       ->check(CLI::Range(0, 63));
+  p->add_option("--w-xp", a->request.w_xp, "comedi: weight of the cross-play term (it enters negated)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
+  p->add_option("--w-mp", a->request.w_mp, "comedi: weight of the mixed-play term")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
   p->add_option("--alpha", a->request.alpha, "mep: population-entropy weight")->capture_default_str()
       ->check(CLI::Range(0.0, 10.0));
   p->add_option("--seed", a->request.seed, "seed (sp: the first member's)")->capture_default_str();

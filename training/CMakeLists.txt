@@ -12,6 +12,7 @@ goat_add_library(goat_training
     run.cc
     self_play.cc
     population.cc
+    comedi.cc
     vae.cc
     latent.cc
     pipeline.cc

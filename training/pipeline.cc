@@ -204,6 +204,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     p.sp_members = 2;
     p.sp_held_out = 1;
     p.mep_members = 2;
+    p.comedi_members = 2;
     p.seeds = 1;
     p.minimax_seeds = 1;
     p.eval_episodes = 2;
@@ -217,6 +218,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     p.sp_members = 4;
     p.sp_held_out = 1;
     p.mep_members = 4;
+    p.comedi_members = 4;
     p.seeds = 3;
     p.minimax_seeds = 1;
     p.eval_episodes = 24;
@@ -230,6 +232,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     p.sp_members = 10;
     p.sp_held_out = 2;
     p.mep_members = 8;
+    p.comedi_members = 8;
     p.seeds = 5;
     p.minimax_seeds = 5;
     p.eval_episodes = 288;
@@ -247,7 +250,8 @@ using Clock = std::chrono::steady_clock;
 json PlanJson(const PipelinePlan& p) {
   return {{"layout", p.layout},         {"preset", p.preset},           {"pop_preset", p.pop_preset}, {"mep_preset", p.mep_preset},
           {"coop_preset", p.coop_preset}, {"vae_preset", p.vae_preset}, {"sp_members", p.sp_members},
-          {"sp_held_out", p.sp_held_out}, {"mep_members", p.mep_members}, {"seeds", p.seeds},
+          {"sp_held_out", p.sp_held_out}, {"mep_members", p.mep_members},
+          {"comedi_members", p.comedi_members}, {"seeds", p.seeds},
           {"minimax_seeds", p.minimax_seeds}, {"kappa", p.kappa},       {"eval_episodes", p.eval_episodes},
           {"gate", p.gate},             {"gate_steps", p.gate_steps},   {"methods", p.methods},
           {"human_data", p.human_data}, {"bc_epochs", p.bc_epochs}};
@@ -327,6 +331,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     return j;
   };
   const fs::path sp_dir = dir / "pops" / "sp", mep_dir = dir / "pops" / "mep", vae_dir = dir / "vae";
+  const fs::path comedi_dir = dir / "pops" / "comedi";
   auto population = [&](const fs::path& pdir, const std::string& method, int members, int held_out) {
     PopulationRequest r;
     r.method = method;
@@ -334,7 +339,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
     r.preset = method == "mep" ? plan.mep_preset : plan.pop_preset;
     r.members = members;
     r.held_out = held_out;
-    r.seed = method == "sp" ? 1 : 101;
+    r.seed = method == "sp" ? 1 : method == "mep" ? 101 : 201;
     r.threads = plan.threads;
     r.matmul = plan.matmul;
     const Population p = TrainPopulation(pdir, r, fs::exists(pdir / "population_run.json"), o.log, o.tty);
@@ -349,6 +354,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
   // The MEP population trains the MEP cooperator and the VAE; the VAE the latent methods.
   const bool need_vae = uses({"gamma", "goat", "minimax"}), need_mep = need_vae || uses({"mep"});
   if (need_mep) stage("pop_mep", [&] { return population(mep_dir, "mep", plan.mep_members, 0); });
+  if (uses({"comedi"})) stage("pop_comedi", [&] { return population(comedi_dir, "comedi", plan.comedi_members, 0); });
   stage("gate", [&] {
     ThreadPool pool(2);
     json per = json::object();
@@ -437,6 +443,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
       if (r.method == "bcrl") s.partner = bc_train.string();
       if (r.method == "fcp") s.pool = sp_dir.string();
       if (r.method == "mep") s.pool = mep_dir.string();
+      if (r.method == "comedi") s.pool = comedi_dir.string();
       s.vae = vae_dir.string();
       s.kappa = plan.kappa;
       const bool exists = fs::exists(r.dir / "run.json");

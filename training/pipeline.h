@@ -68,12 +68,13 @@ struct PipelinePlan {
   std::string layout, preset;  // preset: smoke, fast or paper
   std::string pop_preset, mep_preset, coop_preset, vae_preset;
   int sp_members = 4, sp_held_out = 1, mep_members = 4;
+  int comedi_members = 4;  // CoMeDi conventions (pop_preset's budget each, SP + XP + MP steps)
   int seeds = 3, minimax_seeds = 1;
   double kappa = 46;
   int eval_episodes = 24;      // per partner and seat, final checkpoints
   double gate = 60;            // self-play return the SP and MEP finals must reach (0: no gate)
   int64_t gate_steps = 0;      // population steps per member after a failed gate (0: no retry)
-  std::vector<std::string> methods = {"fcp", "mep", "gamma", "goat", "minimax"};
+  std::vector<std::string> methods = {"fcp", "mep", "comedi", "gamma", "goat", "minimax"};
   // Human games of the layout (bcrl): BC proxies bc_train (first half of each game) and bc_test
   // (second half, an evaluation partner of every method) are trained from them (§2.2.5).
   std::string human_data;

@@ -1,5 +1,7 @@
 #include "training/population.h"
 
+#include "training/comedi.h"
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>
@@ -288,6 +290,7 @@ namespace {
 nlohmann::json RequestJson(const PopulationRequest& r, const TrainConfig& cfg) {
   return {{"method", r.method}, {"layout", r.layout},     {"preset", r.preset},
           {"members", r.members}, {"held_out", r.held_out}, {"alpha", r.alpha},
+          {"w_xp", r.w_xp},     {"w_mp", r.w_mp},
           {"seed", r.seed},     {"config", nlohmann::json::parse(TrainConfigJson(cfg))}};
 }
 
@@ -316,19 +319,23 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     r.members = j.at("members").get<int>();
     r.held_out = j.at("held_out").get<int>();
     r.alpha = j.at("alpha").get<double>();
+    r.w_xp = j.value("w_xp", 0.25);
+    r.w_mp = j.value("w_mp", 0.5);
     r.seed = j.at("seed").get<uint64_t>();
     cfg = ParseTrainConfig(j["config"].dump(), req_file.string());
   } else {
     if (fs::exists(req_file) || fs::exists(dir / "population.json"))
       throw InputError(dir.string() + " already holds a population; use --resume or another --out");
-    if (r.method != "sp" && r.method != "mep") throw InputError("--method: sp or mep, not " + r.method);
+    if (r.method != "sp" && r.method != "mep" && r.method != "comedi")
+      throw InputError("--method: sp, mep or comedi, not " + r.method);
     if (r.layout.empty()) throw InputError("--layout: a layout is required");
-    if (r.members < 1 || (r.method == "mep" && r.members < 2))
-      throw InputError("--members: at least " + std::string(r.method == "mep" ? "2" : "1"));
+    if (r.members < 1 || (r.method != "sp" && r.members < 2))
+      throw InputError("--members: at least " + std::string(r.method != "sp" ? "2" : "1"));
     if (r.held_out < 0) r.held_out = r.method == "sp" && r.members > 1 ? 1 : 0;
     if (r.held_out >= r.members)
       throw InputError("--held-out must leave at least one member in the pool");
-    if (r.method == "mep" && r.held_out != 0) throw InputError("--held-out: MEP members are all pool members (0)");
+    if (r.method != "sp" && r.held_out != 0)
+      throw InputError("--held-out: " + r.method + " members are all pool members (0)");
     if (r.preset.empty()) r.preset = r.method == "mep" ? "fast_mep" : "fast_sp";
     cfg = LoadTrainConfig(r.preset);
     if (!r.matmul.empty()) cfg.matmul = r.matmul;
@@ -356,9 +363,11 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
   pop.layout = r.layout;
   pop.preset = r.preset;
   pop.seed = static_cast<int64_t>(r.seed);
-  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, const fs::path& run, int member) {
+  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, const fs::path& run, int member,
+                 bool final_only = false) {
     const std::vector<Extracted> picked = ExtractInitMidFinal(RunCurve(run, member), RunCheckpoints(run, member));
     for (const Extracted& e : picked) {
+      if (final_only && e.stage != "final") continue;
       PopulationMember m;
       m.name = prefix + "_" + e.stage;
       m.seed = seed;
@@ -394,6 +403,26 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
       const uint64_t seed = r.seed + static_cast<uint64_t>(k);
       const std::string name = "sp" + std::to_string(seed);
       add(name, static_cast<int64_t>(seed), k >= r.members - r.held_out ? "held_out" : "pool", dir / "runs" / name, -1);
+    }
+  } else if (r.method == "comedi") {
+    // Serially: convention k trains against the final checkpoints of conventions 1..k-1.
+    ComediOptions co;
+    co.w_xp = r.w_xp;
+    co.w_mp = r.w_mp;
+    std::vector<std::shared_ptr<PartnerPolicy>> finished;
+    for (int k = 0; k < r.members; ++k) {
+      const uint64_t seed = r.seed + static_cast<uint64_t>(k);
+      const std::string name = "comedi" + std::to_string(k + 1);
+      if (log) log("convention " + name + " (" + std::to_string(k + 1) + "/" + std::to_string(r.members) + ")\n");
+      {
+        ComediTrainer trainer(cfg, r.layout, seed, finished, co);
+        nlohmann::json i = info(name, seed);
+        i["comedi"] = {{"convention", k + 1}, {"w_xp", r.w_xp}, {"w_mp", r.w_mp}};
+        drive(dir / "runs" / name, trainer, i);
+      }
+      add(name, static_cast<int64_t>(seed), "pool", dir / "runs" / name, -1, /*final_only=*/true);
+      std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(pop.AgentDir(pop.members.back())));
+      finished.push_back(std::make_shared<NetworkPartner>(std::move(actor), name));
     }
   } else {
     MepTrainer trainer(cfg, r.layout, r.seed, MepOptions{r.members, r.alpha});

@@ -135,13 +135,16 @@ std::vector<CurvePoint> RunCurve(const std::filesystem::path& run, int member = 
 // ---- Training a population ------------------------------------------------------------------------
 
 struct PopulationRequest {
-  std::string method = "sp";      // sp (independent self-play seeds; FCP's pool) or mep
+  std::string method = "sp";      // sp (independent self-play seeds; FCP's pool), mep, or comedi
+                                   // (conventions trained serially, §2.2.3; each member its final
+                                   // checkpoint only)
   std::string layout;
   std::string preset;              // preset name or JSON file; empty: fast_sp (sp), fast_mep (mep)
   int members = 4;                 // sp: seeds seed .. seed+members-1; mep: N
   int held_out = -1;               // sp: the last seeds, kept out of the pool for evaluation
                                    // (−1: 1 for sp, 0 for mep)
   double alpha = 0.01;             // mep
+  double w_xp = 0.25, w_mp = 0.5;  // comedi
   uint64_t seed = 1;
   int threads = 0;                 // 0: the preset's
   std::string matmul;              // empty: the preset's

@@ -101,6 +101,33 @@ assert [l["member"] for l in lines[:4]] == [0, 1, 0, 1], lines[:4]
 assert all(l["mep_bonus"] > 0 for l in lines), lines
 PY
 
+# CoMeDi: three conventions trained serially (each against the finished ones), final checkpoints
+# only, then a cooperator on them.
+"$goat" train pop --method comedi --members 3 --layout cramped_room --preset "$work/tiny.json" --seed 7 \
+  --out "$work/comedi" > /dev/null 2> "$work/comedi.err" || fail "comedi population: $(tail -3 "$work/comedi.err")"
+python3 - "$work/comedi" <<'PY' || fail "comedi population files"
+import json, sys
+d = sys.argv[1]
+p = json.load(open(d + "/population.json"))
+assert p["method"] == "comedi", p
+assert [m["name"] for m in p["members"]] == ["comedi1_final", "comedi2_final", "comedi3_final"], p
+for k, want in ((1, []), (2, ["comedi1"]), (3, ["comedi1", "comedi2"])):
+    lines = [json.loads(l) for l in open("%s/runs/comedi%d/metrics.jsonl" % (d, k)) if '"iteration"' in l]
+    train = [l for l in lines if "sparse_return" in l]
+    assert train, lines
+    if not want:
+        assert all("best_match" not in l for l in train), train[0]
+    else:
+        for l in train:
+            assert sorted(l["xp_returns"]) == want and l["best_match"] in want, l
+            assert "mp_return" in l, l
+PY
+"$goat" train coop --pool "$work/comedi" --preset "$work/coop.json" --eval-pool "$work/sp" --iterations 1 --out "$work/comedi_coop" \
+  > "$work/cc.out" 2> "$work/cc.err" || fail "comedi coop: $(tail -3 "$work/cc.err")"
+grep -q '"method":"comedi"' "$work/cc.out" || fail "comedi coop output: $(cat "$work/cc.out")"
+"$goat" train pop --method comedi --members 2 --held-out 1 --layout cramped_room --preset "$work/tiny.json" \
+  --out "$work/bad" > /dev/null 2>&1; [[ $? == 2 ]] || fail "comedi with held-out members not refused"
+
 # The VAE on the MEP pool, the SP population's held-out members as its test set; stopped after one
 # epoch and resumed; then prior samples and a member's encoding, each played as a decoded partner.
 "$goat" vae train --population "$work/mep" --test-population "$work/sp" --preset vae_smoke --epochs 1 \
