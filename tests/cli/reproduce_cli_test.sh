@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # goat reproduce overcooked --preset smoke: the whole pipeline (populations, quality gate, VAE,
-# FCP / MEP / GAMMA / GOAT / MiniMax cooperators, evaluation, report), killed with SIGKILL after
+# FCP / MEP / CoMeDi / GAMMA / GOAT / MiniMax cooperators, evaluation, report), killed with SIGKILL after
 # its first stage and run again: it continues from where it stopped and finishes with every stage
 # marked done, results.json holding every method and report.md with its figures.
 # Usage: reproduce_cli_test.sh GOAT
@@ -28,17 +28,19 @@ import json, os, sys
 d = sys.argv[1]
 r = json.load(open(d + "/results.json"))
 assert json.load(open(sys.argv[2])) == r
-assert set(r["methods"]) == {"fcp", "mep", "gamma", "goat", "minimax"}, r["methods"].keys()
+assert set(r["methods"]) == {"fcp", "mep", "comedi", "gamma", "goat", "minimax"}, r["methods"].keys()
 for m, v in r["methods"].items():
     assert len(v["seeds"]) == 1 and set(v["seeds"][0]["partners"]) == {"sp2_mid", "sp2_final", "greedy"}, (m, v)
     assert v["held_out"]["mean"] >= 0 and v["greedy"]["mean"] >= 0, v
-stages = ["pop_sp", "pop_mep", "gate", "vae", "evaluate"] + ["coop_%s_seed1" % m for m in r["methods"]]
+stages = ["pop_sp", "pop_mep", "pop_comedi", "gate", "vae", "evaluate"] + ["coop_%s_seed1" % m for m in r["methods"]]
 for s in stages:
     j = json.load(open("%s/stages/%s.json" % (d, s)))
     assert j["done"] and j["wall_s"] >= 0, (s, j)
     assert s in r["stages_wall_s"], s
 pop = json.load(open(d + "/pops/sp/population.json"))
 assert [m["role"] for m in pop["members"]].count("held_out") == 3, pop
+com = json.load(open(d + "/pops/comedi/population.json"))
+assert [m["name"] for m in com["members"]] == ["comedi1_final", "comedi2_final"], com
 md = open(d + "/report.md").read()
 assert "| goat | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
 assert "VAE (kappa 100): epoch" in md and "marginal-action baseline" in md, md
@@ -54,7 +56,7 @@ python3 - "$work/ck" <<'PY' || fail "bundle contents"
 import json, os, sys
 root = sys.argv[1]
 idx = json.load(open(root + "/index.json"))["checkpoints"]
-assert sorted(e["method"] for e in idx) == ["fcp", "gamma", "goat", "mep"], idx
+assert sorted(e["method"] for e in idx) == ["comedi", "fcp", "gamma", "goat", "mep"], idx
 for e in idx:
     assert e["layout"] == "cramped_room" and e["seed"] == 1, e
     assert e["agent"] == "%s:cramped_room:seed1" % e["method"], e
