@@ -547,8 +547,9 @@ void Game::Finish(const std::string& reason, const Viewer* leaver, const std::st
                          {"recorded", config_.recorder != nullptr},
                          {"deadline_misses", deadline_misses_}, {"late_ticks", late_ticks_}});
   // game_over goes out only once the replay is durable (file and folder fsync'd).
-  auto send = [out = std::move(out)] {
+  auto send = [out = std::move(out), delivered = std::move(on_delivered)] {
     for (const auto& [viewer, msg] : out) viewer->Send(msg, true);
+    if (delivered) delivered();
   };
   if (config_.recorder) {
     std::shared_ptr<Recorder> rec = std::move(config_.recorder);

@@ -129,8 +129,10 @@ class Game {
   int deadline_misses() const { return deadline_misses_; }
   int dropped_inputs() const { return dropped_inputs_; }
 
-  // Called once when the game is over (after game_over was sent).
+  // Called once when the game is over (game_over may still wait for the replay's fsync).
   std::function<void(Game&)> on_over;
+  // Called once game_over has been handed to every viewer (possibly on the replay store's thread).
+  std::function<void()> on_delivered;
 
  private:
   enum class Phase { kWaiting, kRunning, kOver };

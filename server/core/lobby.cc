@@ -223,6 +223,9 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     l->game->OnWake(clock_());
     l->host->Arm(l->game->NextWake());
   });
+  live->game->on_delivered = [weak] {
+    if (auto l = weak.lock()) l->delivered = true;
+  };
   live->game->on_over = [this, weak](Game&) {
     if (auto l = weak.lock()) OnOver(l);
   };

@@ -38,6 +38,7 @@ struct LiveGame {
   std::shared_ptr<Game> game;
   std::shared_ptr<GameHost> host;
   std::atomic<bool> over{false};
+  std::atomic<bool> delivered{false};  // game_over has gone out to every viewer
   bool open_for_join = false;  // has open seats (read under the lobby mutex)
   std::string layout;
   std::string address;  // the creator's address (its game budget)

@@ -77,7 +77,9 @@ bool Session::RateOk(bool is_action) {
 }
 
 std::shared_ptr<LiveGame> Session::CurrentGame() {
-  if (game_ && (game_->over || (membership_ && membership_->state.load() == 2))) {
+  // A game is left behind once its game_over went out (it may wait for the replay's fsync), so
+  // a client never sees a new game_start before the old game_over.
+  if (game_ && ((game_->over && game_->delivered) || (membership_ && membership_->state.load() == 2))) {
     game_.reset();
     membership_.reset();
   }

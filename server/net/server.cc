@@ -638,6 +638,20 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       return Reply(Simple(11, false, http::status::bad_request, "bad request: " + ec.message() + "\n"));
     }
     Request req = parser_->release();
+    // At most 30 requests a second per connection (60 at once): a pipelining client cannot keep
+    // the I/O threads busy.
+    {
+      const TimePoint now = Clock::now();
+      if (last_request_ != TimePoint{})
+        request_tokens_ = std::min(60.0, request_tokens_ + 30.0 * std::chrono::duration<double>(now - last_request_).count());
+      last_request_ = now;
+      if (request_tokens_ < 1) {
+        server_.metrics.rate_limited.fetch_add(1, std::memory_order_relaxed);
+        log::Limited(log::Level::kInfo, "rate_limited", slot_->ip(), {{"what", "http"}, {"address", slot_->ip()}});
+        return Reply(Simple(req.version(), false, http::status::too_many_requests, "too many requests\n"));
+      }
+      request_tokens_ -= 1;
+    }
     // Request smuggling: only "chunked" as a transfer coding, and never with a Content-Length.
     auto te = req[http::field::transfer_encoding];
     if (!te.empty() && (Lower(te) != "chunked" || req.count(http::field::content_length) > 0)) {
@@ -855,6 +869,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
   bool head_ = false;  // the request being answered is a HEAD: headers only
+  double request_tokens_ = 60;
+  TimePoint last_request_{};
 };
 
 void Server::Impl::DoAccept() {

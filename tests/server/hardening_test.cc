@@ -343,6 +343,25 @@ TEST(Hardening, ReplaysSayWhyTheGameEndedAndShutdownStillDeliversGameOver) {
   EXPECT_EQ(reasons, (std::multiset<std::string>{"leave", "disconnect", "server_shutdown"}));
 }
 
+TEST(Hardening, PipelinedRequestsAreRateLimited) {
+  ServerConfig c = Config("pipeline");
+  Server server(c);
+  const int port = server.Start();
+  int fd = RawConnect(port);
+  std::string many;
+  for (int i = 0; i < 200; ++i) many += "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  SendAll(fd, many);
+  bool closed = false;
+  std::string r = ReadFor(fd, 3000, &closed);
+  close(fd);
+  size_t ok = 0;
+  for (size_t at = r.find("HTTP/1.1 200"); at != std::string::npos; at = r.find("HTTP/1.1 200", at + 1)) ++ok;
+  EXPECT_LE(ok, 70u);
+  EXPECT_GE(ok, 50u);
+  EXPECT_NE(r.find("HTTP/1.1 429"), std::string::npos);
+  EXPECT_TRUE(closed);
+}
+
 TEST(Hardening, HeadHasNoBodyAndAStudyServerNamesNoAgents) {
   ServerConfig c = Config("head");
   c.free_play = false;
@@ -411,18 +430,8 @@ TEST(Hardening, AcceptBacksOffWhenDescriptorsRunOut) {
   ServerConfig c = Config("emfile");
   Server server(c);
   const int port = server.Start();
-  // Clients wait in the listen backlog; then this process's descriptors are used up, so the
-  // server's accept fails with EMFILE.
-  std::vector<int> clients;
-  for (int i = 0; i < 5; ++i) {
-    int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(static_cast<uint16_t>(port));
-    inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
-    (void)connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-    clients.push_back(fd);
-  }
+  // This process's descriptors are used up, then five are freed for clients, which wait in the
+  // listen backlog: the server's accept fails with EMFILE.
   rlimit old{};
   getrlimit(RLIMIT_NOFILE, &old);
   rlimit low = old;
@@ -433,6 +442,21 @@ TEST(Hardening, AcceptBacksOffWhenDescriptorsRunOut) {
     int fd = open("/dev/null", O_RDONLY | O_CLOEXEC);
     if (fd < 0) break;
     filler.push_back(fd);
+  }
+  for (int i = 0; i < 5 && !filler.empty(); ++i) {
+    close(filler.back());
+    filler.pop_back();
+  }
+  std::vector<int> clients;
+  for (int i = 0; i < 5; ++i) {
+    int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0) break;
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<uint16_t>(port));
+    inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+    (void)connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    clients.push_back(fd);
   }
   rusage r0{}, r1{};
   getrusage(RUSAGE_SELF, &r0);
