@@ -1,5 +1,6 @@
 #include "training/comedi.h"
 
+#include <array>
 #include <chrono>
 
 #include "game/check.h"
@@ -16,7 +17,7 @@ using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 struct SwitchingGroup : PartnerGroup {
-  std::unique_ptr<PartnerGroup> before, after;
+  std::unique_ptr<PartnerGroup> self, other;
   std::vector<int> switch_at;
   int t = 0;
   std::vector<int> a, b;
@@ -24,33 +25,35 @@ struct SwitchingGroup : PartnerGroup {
 
 }  // namespace
 
-SwitchingPartner::SwitchingPartner(std::shared_ptr<PartnerPolicy> before, std::shared_ptr<PartnerPolicy> after)
-    : before_(std::move(before)), after_(std::move(after)) {
-  GOAT_CHECK(before_ && after_, "SwitchingPartner needs two policies");
+SwitchingPartner::SwitchingPartner(std::shared_ptr<PartnerPolicy> self, std::shared_ptr<PartnerPolicy> other)
+    : self_(std::move(self)), other_(std::move(other)) {
+  GOAT_CHECK(self_ && other_, "SwitchingPartner needs two policies");
 }
 
 std::unique_ptr<PartnerGroup> SwitchingPartner::Begin(const ov::Layout& layout, const std::vector<int>& seats,
                                                       const std::vector<std::vector<float>>& z) const {
-  if (before_->observation() != after_->observation())
-    throw InputError("mixed play: " + before_->name() + " and " + after_->name() + " look at different observations");
+  if (self_->observation() != other_->observation())
+    throw InputError("mixed play: " + self_->name() + " and " + other_->name() + " look at different observations");
   if (!switch_steps_.empty() && switch_steps_.size() != seats.size())
     throw InputError("mixed play: " + std::to_string(switch_steps_.size()) + " switch steps for " +
                      std::to_string(seats.size()) + " seats");
   auto g = std::make_unique<SwitchingGroup>();
-  g->before = before_->Begin(layout, seats, z);
-  g->after = after_->Begin(layout, seats, z);
+  g->self = self_->Begin(layout, seats, z);
+  g->other = other_->Begin(layout, seats, z);
   g->switch_at = switch_steps_.empty() ? std::vector<int>(seats.size(), 0) : switch_steps_;
   return g;
 }
 
 void SwitchingPartner::Act(const PartnerStep& step, PartnerGroup& group, Rng& rng, int* actions) {
   auto& g = static_cast<SwitchingGroup&>(group);
+  // All rows step together (one episode per environment): a first step starts the count again.
   if (step.masks && step.rows > 0 && step.masks[0] == 0) g.t = 0;
   g.a.assign(step.rows, 4);
   g.b.assign(step.rows, 4);
-  before_->Act(step, *g.before, rng, g.a.data());
-  after_->Act(step, *g.after, rng, g.b.data());
-  for (int r = 0; r < step.rows; ++r) actions[r] = g.t < g.switch_at[r] ? g.a[r] : g.b[r];
+  self_->Act(step, *g.self, rng, g.a.data());
+  other_->Act(step, *g.other, rng, g.b.data());
+  for (int r = 0; r < step.rows; ++r)
+    actions[r] = g.t < g.switch_at[r] && rng.Below(2) == 1 ? g.b[r] : g.a[r];
   ++g.t;
 }
 
@@ -65,7 +68,10 @@ ComediTrainer::ComediTrainer(const TrainConfig& config, const std::string& layou
     finished_[j]->Begin(layout_, {0}, {});  // checked against the layout now
   }
   if (!finished_.empty()) {
-    const int xp = options_.xp_envs > 0 ? options_.xp_envs : config.envs;
+    if (options_.xp_envs > 0 && options_.xp_envs < 2 * static_cast<int>(finished_.size()))
+      throw InputError("CoMeDi: " + std::to_string(options_.xp_envs) + " cross-play environments cannot hold every "
+                       "(convention, seat) pair of " + std::to_string(finished_.size()) + " conventions");
+    const int xp = options_.xp_envs > 0 ? options_.xp_envs : std::max(config.envs, 2 * static_cast<int>(finished_.size()));
     const int mp = options_.mp_envs > 0 ? options_.mp_envs : config.envs;
     xp_engine_ = std::make_unique<RolloutEngine>(layout_, xp, config.episode_length, pool_.get());
     mp_engine_ = std::make_unique<RolloutEngine>(layout_, mp, config.episode_length, pool_.get());
@@ -105,34 +111,42 @@ IterationStats ComediTrainer::Iterate() {
   EpisodePlan xp;
   if (config_.random_start) xp.starts = RandomStarts(layout_, Ex, rng);
   xp.seats.resize(Ex);
-  for (int e = 0; e < Ex; ++e) {
-    const int j = e % J, seat = (e / J) % 2;
+  for (int e = 0; e < Ex; ++e) {  // every (convention, seat) pair in turn
+    const int p = e % (2 * J), j = p / 2, seat = p % 2;
     xp.seats[e][seat] = kLearner;
     xp.seats[e][1 - seat] = j;
   }
   std::vector<PartnerPolicy*> conventions;
   for (auto& f : finished_) conventions.push_back(f.get());
   const LearnerNets xp_nets = mappo_->nets(kXpCritic);
-  const RolloutResult xr = xp_engine_->Run(xp, conventions, &xp_nets, &xp_buffer_, ro, rng);
+  last_xp_ = xp_engine_->Run(xp, conventions, &xp_nets, &xp_buffer_, ro, rng);
+  const RolloutResult& xr = last_xp_;
   steps += xr.env_steps;
   inference += xr.inference_s;
-  std::vector<double> xp_sum(J, 0);
-  std::vector<int> xp_n(J, 0);
+  // Per convention and learner seat: the mean return; j* maximises the sum over the two seats.
+  std::vector<std::array<double, 2>> xp_sum(J, {0, 0});
+  std::vector<std::array<int, 2>> xp_n(J, {0, 0});
   for (int e = 0; e < Ex; ++e) {
-    const int j = xp.seats[e][0] == kLearner ? xp.seats[e][1] : xp.seats[e][0];
-    xp_sum[j] += xr.envs[e].sparse;
-    ++xp_n[j];
+    const int seat = xp.seats[e][0] == kLearner ? 0 : 1;
+    const int j = xp.seats[e][1 - seat];
+    xp_sum[j][seat] += xr.envs[e].sparse;
+    ++xp_n[j][seat];
   }
   best_ = 0;
+  double best_score = -1e300;
   nlohmann::json xp_returns = nlohmann::json::object();
   for (int j = 0; j < J; ++j) {
-    const double m = xp_n[j] ? xp_sum[j] / xp_n[j] : 0;
+    const double m = xp_sum[j][0] / std::max(1, xp_n[j][0]) + xp_sum[j][1] / std::max(1, xp_n[j][1]);
     xp_returns[finished_[j]->name()] = m;
-    if (xp_n[j] && m > (xp_n[best_] ? xp_sum[best_] / xp_n[best_] : -1e300)) best_ = j;
+    if (m > best_score) {
+      best_score = m;
+      best_ = j;
+    }
   }
 
-  // Mixed play: the partner seat is this iteration's policy (a frozen copy) until the switch
-  // step, then j*; the switch steps cover the episode evenly, the learner's seat alternates.
+  // Mixed play: the partner seat is this iteration's policy (a frozen copy) or j* at random until
+  // the switch step, then the copy; the switch steps cover the episode evenly (a random offset),
+  // the learner's seat alternates.
   auto copy = std::make_shared<agents::ActorNetwork>(mappo_->actor().config());
   copy->module().LoadState(mappo_->actor().module().State());
   SwitchingPartner mixed(std::make_shared<NetworkPartner>(copy, "self"), finished_[best_]);
@@ -141,15 +155,17 @@ IterationStats ComediTrainer::Iterate() {
   if (config_.random_start) mp.starts = RandomStarts(layout_, Em, rng);
   mp.seats.resize(Em);
   std::vector<int> switch_at(Em);
+  const int offset = static_cast<int>(rng.Below(static_cast<uint32_t>(T)));
   for (int e = 0; e < Em; ++e) {
     const int seat = e % 2;
     mp.seats[e][seat] = kLearner;
     mp.seats[e][1 - seat] = 0;
-    switch_at[e] = static_cast<int>(static_cast<int64_t>(e) * T / Em);  // rows are in environment order
+    switch_at[e] = static_cast<int>((static_cast<int64_t>(e) * T / Em + offset) % T);  // rows: environment order
   }
   mixed.set_switch_steps(switch_at);
   const LearnerNets mp_nets = mappo_->nets(kMpCritic);
-  const RolloutResult mr = mp_engine_->Run(mp, {&mixed}, &mp_nets, &mp_buffer_, ro, rng);
+  last_mp_ = mp_engine_->Run(mp, {&mixed}, &mp_nets, &mp_buffer_, ro, rng);
+  const RolloutResult& mr = last_mp_;
   steps += mr.env_steps;
   inference += mr.inference_s;
   double mp_return = 0;
@@ -169,6 +185,10 @@ IterationStats ComediTrainer::Iterate() {
   mappo_->ComputeAdvantages(buffer_, kSpCritic);
   mappo_->ComputeAdvantages(xp_best_, kXpCritic);
   mappo_->ComputeAdvantages(mp_buffer_, kMpCritic);
+  // Mixed play trains on the steps from the switch on only.
+  for (int c = 0; c < mp_buffer_.N; ++c)
+    for (int t = 0; t < switch_at[mp_buffer_.env[c]]; ++t)
+      mp_buffer_.advantages[static_cast<size_t>(t) * mp_buffer_.N + c] = 0.f;
   Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
   TallyUpdate(mappo_->Update({UpdateTerm{&buffer_, kSpCritic, 1.0}, UpdateTerm{&xp_best_, kXpCritic, -options_.w_xp},
                               UpdateTerm{&mp_buffer_, kMpCritic, options_.w_mp}},
@@ -177,7 +197,7 @@ IterationStats ComediTrainer::Iterate() {
   const auto& terms = mappo_->last_terms();
   st.extra["xp_returns"] = xp_returns;
   st.extra["best_match"] = finished_[best_]->name();
-  st.extra["xp_best_return"] = xp_n[best_] ? xp_sum[best_] / xp_n[best_] : 0.0;
+  st.extra["xp_best_return"] = best_score;
   st.extra["mp_return"] = mp_return;
   if (terms.size() == 3) {
     st.extra["xp_policy_loss"] = terms[1].policy_loss;

@@ -99,7 +99,7 @@ MappoStats Mappo::Update(const std::vector<UpdateTerm>& terms, double entropy_co
   for (int c = 0; c < chunks; ++c) order[c] = c;
   struct Shard {
     nn::Tensor chunk_obs, chunk_cobs, d_out, d_outc, h0_zero;
-    std::vector<float> d_v;
+    std::vector<float> d_v, adv;
     std::vector<MappoStats> terms;
   } shards[2];
   for (Shard& sh : shards) sh.terms.assign(K, MappoStats());
@@ -149,11 +149,19 @@ MappoStats Mappo::Update(const std::vector<UpdateTerm>& terms, double entropy_co
             const nn::Tensor& out = actor.ForwardSequence(sh.chunk_obs, L, config_.recurrent ? b.h_actor[c] : sh.h0_zero,
                                                           b.start_mask.data() + first);
             sh.d_out.Resize({static_cast<int>(rows), 6});
+            // The term's weight scales its advantages inside the clipped objective (a negative
+            // weight is PPO towards lower returns, with the trust region intact); the entropy
+            // bonus is the same for every term.
+            const float* adv = b.advantages.data() + first;
+            if (u.weight != 1.0) {
+              sh.adv.assign(adv, adv + rows);
+              for (float& x : sh.adv) x *= static_cast<float>(u.weight);
+              adv = sh.adv.data();
+            }
             PolicyLossStats ps = PolicyLoss(static_cast<int>(rows), 6, out.data(), b.actions.data() + first,
-                                            b.log_probs.data() + first, b.advantages.data() + first,
-                                            static_cast<float>(config_.clip), static_cast<float>(entropy_coef),
-                                            sh.d_out.data());
-            const float w = static_cast<float>(scale * u.weight);
+                                            b.log_probs.data() + first, adv, static_cast<float>(config_.clip),
+                                            static_cast<float>(entropy_coef), sh.d_out.data());
+            const float w = static_cast<float>(scale);
             for (int64_t j = 0; j < sh.d_out.size(); ++j) sh.d_out.data()[j] *= w;
             actor.BackwardSequence(sh.d_out);
             ts.policy_loss += ps.policy_loss * scale_all;

@@ -1,9 +1,10 @@
 // The MAPPO updater (algorithms §2.1.2–2.1.3): one actor with its Adam optimiser and one or more
 // critics (each with its own optimiser and value normaliser). Advantages are a step of their own
 // (GAE on de-normalised values, standardised over the buffer); the optimisation step then trains
-// on one or several buffers at once — the actor on the weighted sum of their clipped policy losses
-// (a negative weight pushes the policy away, as CoMeDi's cross-play term does), each critic on
-// the buffers assigned to it.
+// on one or several buffers at once — the actor on the sum of their clipped policy losses, each
+// term's advantages scaled by its weight inside the clip (a negative weight is PPO towards lower
+// returns, as CoMeDi's cross-play term is; the entropy bonus is unweighted), each critic on the
+// buffers assigned to it.
 //
 // Schedule: the buffers' 10-step time slices ("chunks": recurrent chunks, or plain pieces for
 // feed-forward nets) form the minibatches (all chunks when minibatches = 1, else a random
@@ -37,7 +38,7 @@ struct MappoStats {
 struct UpdateTerm {
   TrajectoryBuffer* buffer = nullptr;
   int critic = 0;       // the critic that learns this buffer's returns
-  double weight = 1.0;  // weight of this buffer's policy loss in the actor's objective
+  double weight = 1.0;  // multiplies this buffer's advantages in the actor's clipped objective
 };
 
 class Mappo {

@@ -363,11 +363,9 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
   pop.layout = r.layout;
   pop.preset = r.preset;
   pop.seed = static_cast<int64_t>(r.seed);
-  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, const fs::path& run, int member,
-                 bool final_only = false) {
+  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, const fs::path& run, int member) {
     const std::vector<Extracted> picked = ExtractInitMidFinal(RunCurve(run, member), RunCheckpoints(run, member));
     for (const Extracted& e : picked) {
-      if (final_only && e.stage != "final") continue;
       PopulationMember m;
       m.name = prefix + "_" + e.stage;
       m.seed = seed;
@@ -420,7 +418,22 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
         i["comedi"] = {{"convention", k + 1}, {"w_xp", r.w_xp}, {"w_mp", r.w_mp}};
         drive(dir / "runs" / name, trainer, i);
       }
-      add(name, static_cast<int64_t>(seed), "pool", dir / "runs" / name, -1, /*final_only=*/true);
+      // The convention as training left it (S ← S ∪ {π_k}): the run's last checkpoint.
+      const std::vector<SavedCheckpoint> saved = RunCheckpoints(dir / "runs" / name);
+      if (saved.empty()) throw InputError((dir / "runs" / name).string() + ": no checkpoint");
+      PopulationMember m;
+      m.name = name + "_final";
+      m.seed = static_cast<int64_t>(seed);
+      m.stage = "final";
+      m.role = "pool";
+      m.env_steps = saved.back().env_steps;
+      m.iteration = saved.back().iteration;
+      const std::vector<CurvePoint> curve = RunCurve(dir / "runs" / name);
+      m.logged_return = curve.empty() ? 0 : curve.back().sparse_return;
+      m.target = m.logged_return;
+      m.agent = "members/" + m.name;
+      CopyActor(saved.back().dir, dir / m.agent);
+      pop.members.push_back(m);
       std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(pop.AgentDir(pop.members.back())));
       finished.push_back(std::make_shared<NetworkPartner>(std::move(actor), name));
     }

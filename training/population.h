@@ -136,8 +136,8 @@ std::vector<CurvePoint> RunCurve(const std::filesystem::path& run, int member = 
 
 struct PopulationRequest {
   std::string method = "sp";      // sp (independent self-play seeds; FCP's pool), mep, or comedi
-                                   // (conventions trained serially, §2.2.3; each member its final
-                                   // checkpoint only)
+                                   // (conventions trained serially, §2.2.3; each member the last
+                                   // checkpoint of its run)
   std::string layout;
   std::string preset;              // preset name or JSON file; empty: fast_sp (sp), fast_mep (mep)
   int members = 4;                 // sp: seeds seed .. seed+members-1; mep: N

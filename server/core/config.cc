@@ -149,6 +149,10 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.hello_timeout_ms = Int(v, source, k, 100, 600000);
     } else if (k == "open_seat_timeout_s") {
       c.open_seat_timeout_s = Int(v, source, k, 1, 86400);
+    } else if (k == "idle_timeout_s") {
+      c.idle_timeout_s = Int(v, source, k, 1, 86400);
+    } else if (k == "max_game_minutes") {
+      c.max_game_minutes = Int(v, source, k, 1, 24 * 60);
     } else if (k == "http_timeout_ms") {
       c.http_timeout_ms = Int(v, source, k, 100, 600000);
     } else if (k == "trusted_proxies" || k == "allowed_origins") {
@@ -260,6 +264,7 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
            "bot_token_file, min_tick_ms, max_tick_ms, max_horizon, countdown_ms, agent_grace_ms, "
            "lockstep_timeout_ms, max_games, max_connections, max_connections_per_ip, "
            "max_games_per_ip, max_steps_per_s_per_ip, hello_timeout_ms, open_seat_timeout_s, "
+           "idle_timeout_s, max_game_minutes, "
            "http_timeout_ms, trusted_proxies, allowed_origins, threads, record_free_play, "
            "record_bot_games, replays_quota_mb, replays_dir, static_dir, log_level, log_format, "
            "layouts, agents)");

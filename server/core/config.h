@@ -45,6 +45,8 @@ struct ServerConfig {
   int max_steps_per_s_per_ip = 4000;  // lockstep steps of one address's games, all together
   int hello_timeout_ms = 5000;        // a WebSocket that says no hello in time is closed
   int open_seat_timeout_s = 120;      // a game whose open seat nobody joins ends ("expired")
+  int idle_timeout_s = 300;           // a connection in no game that sends nothing is closed
+  int max_game_minutes = 30;          // horizon × tick of a created game
   int http_timeout_ms = 5000;         // reading one HTTP request (headers and body), and keep-alive idle
   std::vector<std::string> trusted_proxies;  // peers whose X-Forwarded-For names the client
   // Origins a browser page may open /ws from; empty: http://127.0.0.1|localhost|[::1]:PORT and

@@ -88,6 +88,12 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
                                             " on this server");
   // Free play records games a person plays in (the creator's seat or an open one); a browser's
   // agent-vs-agent game is only watched.
+  {
+    const int64_t horizon = m.horizon.value_or(config_.horizon), tick = m.tick_ms.value_or(config_.tick_ms);
+    if (!m.lockstep && horizon * tick > int64_t{config_.max_game_minutes} * 60000)
+      return fail(ErrorCode::kBadMessage, "fields 'horizon' and 'tick_ms': a game of at most " +
+                                              std::to_string(config_.max_game_minutes) + " minutes on this server");
+  }
   const bool record = creator_is_bot ? config_.record_bot_games : config_.record_free_play && (me > 0 || open > 0);
   if (m.record && *m.record != record)
     return fail(ErrorCode::kNotAllowed,

@@ -24,6 +24,7 @@ Session::Session(Lobby& lobby, std::weak_ptr<Connection> connection, std::string
       address_(std::move(address)) {
   last_refill_ = lobby_.now();
   error_window_start_ = last_refill_;
+  last_message_ = last_refill_;
 }
 
 Session::~Session() = default;
@@ -109,8 +110,13 @@ void Session::OnBinary() {
         std::nullopt, true);
 }
 
+bool Session::Idle(TimePoint now, std::chrono::seconds limit) {
+  return !closed_ && !CurrentGame() && now - last_message_ >= limit;
+}
+
 void Session::OnText(std::string_view frame) {
   if (closed_) return;
+  last_message_ = lobby_.now();
   if (frame.size() > kMaxClientFrameBytes) {
     OnTooBig();
     return;

@@ -39,6 +39,8 @@ class Session {
   void OnClosed();
   bool closed() const { return closed_; }
   bool hello_received() const { return hello_; }
+  // In no game, and no message for at least `limit` (WebSocket-level pings do not count).
+  bool Idle(TimePoint now, std::chrono::seconds limit);
   const std::string& conn_id() const { return conn_id_; }
 
  private:
@@ -64,6 +66,7 @@ class Session {
   std::string address_;
   std::shared_ptr<Membership> membership_;
   bool hello_ = false;
+  TimePoint last_message_{};
   bool closed_ = false;
   bool is_bot_ = false;
   bool is_admin_ = false;

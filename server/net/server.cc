@@ -481,11 +481,29 @@ class WsConnection final : public Connection, public std::enable_shared_from_thi
     log::Limited(log::Level::kInfo, "connection_open", ip_, {{"address", ip_}, {"conn", log_id_}}, 5);
     hello_timer_.expires_after(std::chrono::milliseconds(server_.config.hello_timeout_ms));
     hello_timer_.async_wait([self = shared_from_this()](beast::error_code tec) {
-      if (tec || self->gone_ || !self->session_ || self->session_->hello_received()) return;
-      self->close_reason_ = "hello_timeout";
-      self->session_->OnHelloTimeout();
+      if (tec || self->gone_ || !self->session_) return;
+      if (!self->session_->hello_received()) {
+        self->close_reason_ = "hello_timeout";
+        self->session_->OnHelloTimeout();
+        return;
+      }
+      self->CheckIdle();
     });
     DoRead();
+  }
+
+  // A connection in no game that sends nothing for idle_timeout_s is closed (checked every 10 s).
+  void CheckIdle() {
+    if (gone_ || !session_) return;
+    if (session_->Idle(Clock::now(), std::chrono::seconds(server_.config.idle_timeout_s))) {
+      close_reason_ = "idle";
+      Close(kCloseNormal, "idle without a game");
+      return;
+    }
+    hello_timer_.expires_after(std::chrono::seconds(std::min(10, server_.config.idle_timeout_s)));
+    hello_timer_.async_wait([self = shared_from_this()](beast::error_code tec) {
+      if (!tec) self->CheckIdle();
+    });
   }
 
   void DoRead() {

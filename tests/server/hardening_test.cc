@@ -492,6 +492,26 @@ TEST(Hardening, HelloMustArriveInTime) {
   EXPECT_EQ(server.metrics().hello_timeouts.load(), 1u);
 }
 
+TEST(Hardening, IdleConnectionsWithoutAGameCloseAndGamesHaveAWallClockLimit) {
+  ServerConfig c = Config("idle");
+  c.idle_timeout_s = 1;
+  c.hello_timeout_ms = 200;  // the idle checks start when the hello deadline passes
+  c.max_game_minutes = 1;
+  Server server(c);
+  server.Start();
+  WsClient w;
+  w.Connect(Url(server));
+  w.SendText(kBrowserHello);
+  (void)ReadType(w, "welcome");
+  w.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}],"horizon":1000,"tick_ms":100})");
+  json e = ReadType(w, "error");
+  EXPECT_EQ(e["code"], "bad_message");  // 100 s of play over a 1-minute limit
+  EXPECT_NE(e["message"].get<std::string>().find("minutes"), std::string::npos);
+  EXPECT_FALSE(w.Read(milliseconds(3000)).has_value());  // then silence: closed as idle
+  EXPECT_TRUE(w.closed());
+  EXPECT_EQ(w.close_code(), kCloseNormal);
+}
+
 TEST(Hardening, AnOpenSeatNobodyJoinsExpires) {
   ServerConfig c = Config("expire");
   c.open_seat_timeout_s = 1;

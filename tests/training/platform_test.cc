@@ -271,20 +271,26 @@ TEST(Mappo, SeveralBuffersWithTheirOwnCriticsAndWeights) {
     engine.Run(plan, {}, &nets, &b, ro, rng);
     m.ComputeAdvantages(b);
   };
-  auto run = [&](int terms, double w) {
+  // w scales the term's advantages inside the clipped objective; the entropy bonus is per term
+  // and unweighted.
+  auto run = [&](int terms, double w, double entropy, double pre_scale) {
     Mappo m(c, ac, 52, 3, &pool, 2);
     TrajectoryBuffer b1, b2;
     collect(m, b1, 1);
     collect(m, b2, 2);
+    for (float& a : b2.advantages) a *= static_cast<float>(pre_scale);
     Rng rng(5);
     std::vector<UpdateTerm> t = {{&b1, 0, 1.0}};
     if (terms == 2) t.push_back({&b2, 1, w});
-    m.Update(t, 0.01, rng);
+    m.Update(t, entropy, rng);
     return Weights(m.actor());
   };
-  const auto alone = run(1, 0);
-  EXPECT_EQ(run(2, 0.0), alone);
-  EXPECT_NE(run(2, -0.25), alone);
+  const auto alone = run(1, 0, 0.0, 1);
+  EXPECT_EQ(run(2, 0.0, 0.0, 1), alone);  // no advantage, no entropy: the second term moves nothing
+  EXPECT_NE(run(2, 0.0, 0.01, 1), run(1, 0, 0.01, 1));  // its entropy bonus still counts
+  EXPECT_NE(run(2, -0.25, 0.01, 1), run(1, 0, 0.01, 1));
+  // A weight is the same as advantages scaled beforehand (inside the clip).
+  EXPECT_EQ(run(2, -0.25, 0.01, 1), run(2, 1.0, 0.01, -0.25));
 }
 
 }  // namespace
