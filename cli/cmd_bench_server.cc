@@ -175,7 +175,9 @@ int RunBenchServer(const ServerBenchArgs& a) {
     c.log_level = "error";
   }
   server::log::Configure(c.log_level, "text");
-  c.replays_dir = (fs::temp_directory_path() / "goat-bench-replays").string();
+  // A folder of this run's own (removed at the end): bytes written are this run's.
+  c.replays_dir = (fs::temp_directory_path() / ("goat-bench-replays-" + std::to_string(getpid()))).string();
+  fs::remove_all(c.replays_dir);
   std::string agent_name = a.agent;
   std::string tmp_ckpt;
   if (a.agent == "network") {
@@ -306,6 +308,7 @@ int RunBenchServer(const ServerBenchArgs& a) {
                     {"bystanders_held", held_min >= a.games}};
   }
   if (!tmp_ckpt.empty()) fs::remove_all(tmp_ckpt);
+  fs::remove_all(c.replays_dir);
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }
