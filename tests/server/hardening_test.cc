@@ -150,6 +150,13 @@ json ReadType(WsClient& c, const std::string& type, int ms) {
   return nullptr;
 }
 
+// Connects `w` to the server and says hello (the welcome is read).
+void Hello(WsClient& w, const Server& server, const std::string& hello) {
+  w.Connect(Url(server));
+  w.SendText(hello);
+  (void)ReadType(w, "welcome");
+}
+
 std::vector<std::string> Lines(const fs::path& p) {
   std::ifstream in(p);
   std::vector<std::string> out;
@@ -184,9 +191,7 @@ TEST(Hardening, ServerDecidesBoundsRecordingAndLockstepNeedsTheBotToken) {
   EXPECT_NE(e["message"].get<std::string>().find("record"), std::string::npos);
 
   WsClient browser;
-  browser.Connect(Url(server));
-  browser.SendText(kBrowserHello);
-  (void)ReadType(browser, "welcome");
+  Hello(browser, server, kBrowserHello);
   browser.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"agent","agent":"greedy"},{"kind":"agent","agent":"greedy"}],"sync":"lockstep"})");
   EXPECT_EQ(ReadType(browser, "error")["code"], "not_allowed");  // unpaced games need the bot token
 }
@@ -197,9 +202,7 @@ TEST(Hardening, BotsHonourFreePlayOff) {
   Server server(c);
   server.Start();
   WsClient bot;
-  bot.Connect(Url(server));
-  bot.SendText(kBotHello);
-  (void)ReadType(bot, "welcome");
+  Hello(bot, server, kBotHello);
   bot.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}]})");
   json e = ReadType(bot, "error");
   EXPECT_EQ(e["code"], "not_allowed");
@@ -250,9 +253,7 @@ TEST(Hardening, ReplayIsStreamedToDiskAsTheGameRuns) {
   Server server(c);
   server.Start();
   WsClient human;
-  human.Connect(Url(server));
-  human.SendText(kBrowserHello);
-  (void)ReadType(human, "welcome");
+  Hello(human, server, kBrowserHello);
   human.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"greedy"}],"horizon":40,"tick_ms":50})");
   ASSERT_FALSE(ReadType(human, "game_start").is_null());
   int states = 0;
@@ -313,9 +314,7 @@ TEST(Hardening, ReplaysSayWhyTheGameEndedAndShutdownStillDeliversGameOver) {
   const std::string create =
       R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}],"tick_ms":50})";
   auto play = [&](WsClient& w) {
-    w.Connect(Url(*server));
-    w.SendText(kBrowserHello);
-    (void)ReadType(w, "welcome");
+    Hello(w, *server, kBrowserHello);
     w.SendText(create);
     ASSERT_FALSE(ReadType(w, "game_start").is_null());
     ASSERT_FALSE(ReadType(w, "state").is_null());
@@ -500,9 +499,7 @@ TEST(Hardening, IdleConnectionsWithoutAGameCloseAndGamesHaveAWallClockLimit) {
   Server server(c);
   server.Start();
   WsClient w;
-  w.Connect(Url(server));
-  w.SendText(kBrowserHello);
-  (void)ReadType(w, "welcome");
+  Hello(w, server, kBrowserHello);
   w.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"agent","agent":"stay"}],"horizon":1000,"tick_ms":100})");
   json e = ReadType(w, "error");
   EXPECT_EQ(e["code"], "bad_message");  // 100 s of play over a 1-minute limit
@@ -518,9 +515,7 @@ TEST(Hardening, AnOpenSeatNobodyJoinsExpires) {
   Server server(c);
   server.Start();
   WsClient human;
-  human.Connect(Url(server));
-  human.SendText(kBrowserHello);
-  (void)ReadType(human, "welcome");
+  Hello(human, server, kBrowserHello);
   human.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"open"}]})");
   ASSERT_EQ(ReadType(human, "waiting")["reason"], "partner");
   json over = ReadType(human, "game_over", 4000);
@@ -672,9 +667,7 @@ TEST(Hardening, WebSocketLimitsAndPingFlood) {
   server.Start();
   {
     WsClient w;  // too big: error first, then 1009
-    w.Connect(Url(server));
-    w.SendText(kBrowserHello);
-    (void)ReadType(w, "welcome");
+    Hello(w, server, kBrowserHello);
     w.SendText("{\"type\":\"ping\",\"client_ms\":1,\"pad\":\"" + std::string(2'000'000, 'a') + "\"}");
     json e = ReadType(w, "error");
     EXPECT_NE(e["message"].get<std::string>().find("4096"), std::string::npos);
@@ -683,9 +676,7 @@ TEST(Hardening, WebSocketLimitsAndPingFlood) {
   }
   {
     WsClient w;  // invalid UTF-8: error first, then 1007
-    w.Connect(Url(server));
-    w.SendText(kBrowserHello);
-    (void)ReadType(w, "welcome");
+    Hello(w, server, kBrowserHello);
     w.SendText("{\"type\":\"ping\",\"client_ms\":1,\"x\":\"\xc3\x28\"}");
     json e = ReadType(w, "error");
     ASSERT_TRUE(e.is_object());
@@ -696,9 +687,7 @@ TEST(Hardening, WebSocketLimitsAndPingFlood) {
   }
   {
     WsClient w;  // valid multi-byte UTF-8 in a fragmented-looking long message still plays
-    w.Connect(Url(server));
-    w.SendText(kBrowserHello);
-    (void)ReadType(w, "welcome");
+    Hello(w, server, kBrowserHello);
     w.SendText("{\"type\":\"ping\",\"client_ms\":1}");
     EXPECT_FALSE(ReadType(w, "pong").is_null());
     w.SendText("{\"type\":\"join\",\"game_id\":\"g\xc3\xa9\xe2\x82\xac\xf0\x9f\x8d\xb2\"}");
@@ -708,9 +697,7 @@ TEST(Hardening, WebSocketLimitsAndPingFlood) {
   }
   {
     WsClient w;  // ping flood
-    w.Connect(Url(server));
-    w.SendText(kBrowserHello);
-    (void)ReadType(w, "welcome");
+    Hello(w, server, kBrowserHello);
     for (int i = 0; i < 40 && !w.closed(); ++i) w.Ping();
     EXPECT_FALSE(ReadType(w, "never", 2000).is_object());
     EXPECT_EQ(w.close_code(), kClosePolicy);
@@ -723,9 +710,7 @@ TEST(Hardening, FailedJoinFreesTheConnectionAndUnseatedLockstepActionsAreLimited
   server.Start();
   WsClient a, b, late;
   for (WsClient* w : {&a, &b, &late}) {
-    w->Connect(Url(server));
-    w->SendText(kBotHello);
-    (void)ReadType(*w, "welcome");
+    Hello(*w, server, kBotHello);
   }
   a.SendText(R"({"type":"create","layout":"cramped_room","seats":[{"kind":"me"},{"kind":"open"}],"sync":"lockstep"})");
   const std::string id = ReadType(a, "waiting")["game_id"];
