@@ -626,7 +626,13 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   HttpSession(Server::Impl& server, tcp::socket socket, std::unique_ptr<ConnSlot> slot)
       : server_(server), stream_(std::move(socket)), slot_(std::move(slot)) {}
 
-  void Run() { DoRead(); }
+  void Run() {
+    log::Limited(log::Level::kDebug, "http_open", slot_->ip(), {{"address", slot_->ip()}}, 5);
+    DoRead();
+  }
+  ~HttpSession() {
+    if (slot_) log::Limited(log::Level::kDebug, "http_close", slot_->ip(), {{"address", slot_->ip()}, {"requests", requests_}}, 5);
+  }
 
  private:
   using Request = http::request<http::string_body>;
@@ -669,6 +675,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
         return Reply(Simple(req.version(), false, http::status::too_many_requests, "too many requests\n"));
       }
       request_tokens_ -= 1;
+      ++requests_;
     }
     // Request smuggling: only "chunked" as a transfer coding, and never with a Content-Length.
     auto te = req[http::field::transfer_encoding];
@@ -889,6 +896,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   bool head_ = false;  // the request being answered is a HEAD: headers only
   double request_tokens_ = 60;
   TimePoint last_request_{};
+  int requests_ = 0;
 };
 
 void Server::Impl::DoAccept() {
