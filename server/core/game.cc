@@ -416,6 +416,7 @@ void Game::DoStep(TimePoint now, double late_ms) {
     }
   }
   if (!config_.lockstep) {
+    if (config_.step_budget) config_.step_budget->Charge(now);
     if (late_ms > config_.tick_ms / 3.0) {
       ++late_ticks_;
       if (now - last_late_log_ >= std::chrono::seconds(10)) {  // at most one warning per 10 s

@@ -63,7 +63,8 @@ struct GameConfig {
   std::shared_ptr<Recorder> recorder;  // null: not recorded
   std::string trial_id;  // defaults to id
   Metrics* metrics = nullptr;  // optional, shared by every game of a server
-  // Lockstep steps take a token of this budget (the creator's address); null: unlimited.
+  // The creator address's step budget: lockstep steps wait for a token, real-time steps are
+  // charged to it; null: unlimited.
   std::shared_ptr<StepBudget> step_budget;
   // A game still waiting for a player at this time ends with reason "expired".
   std::optional<TimePoint> join_deadline;

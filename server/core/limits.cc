@@ -27,6 +27,16 @@ std::optional<BudgetClock::time_point> StepBudget::Take(BudgetClock::time_point 
          std::chrono::microseconds(1);
 }
 
+void StepBudget::Charge(BudgetClock::time_point now) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (started_ && now > last_) {
+    tokens_ = std::min(burst_, tokens_ + rate_ * std::chrono::duration<double>(now - last_).count());
+  }
+  if (!started_ || now > last_) last_ = now;
+  started_ = true;
+  tokens_ = std::max(-burst_, tokens_ - 1.0);
+}
+
 std::string RandomHex128() {
   unsigned char bytes[16];
   size_t got = 0;

@@ -19,6 +19,9 @@ class StepBudget {
   // Takes one token at `now`: nullopt if there was one, else the time the next one is due (and
   // nothing is taken).
   std::optional<BudgetClock::time_point> Take(BudgetClock::time_point now);
+  // Takes one token whatever there is (a real-time step, which is never delayed), down to at
+  // most one burst of debt: the address's lockstep steps then wait the longer.
+  void Charge(BudgetClock::time_point now);
 
  private:
   std::mutex mu_;

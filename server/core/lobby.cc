@@ -175,7 +175,9 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
   gc.lockstep = m.lockstep;
   gc.seed = m.seed.value_or(id_rng_.Next() >> 11);
   gc.metrics = metrics_;
-  if (m.lockstep) {
+  {
+    // Every game of an address shares its step budget: lockstep steps wait for tokens, real-time
+    // steps (never delayed) are charged to it.
     auto& weak = budgets_[address];
     gc.step_budget = weak.lock();
     if (!gc.step_budget) {

@@ -475,6 +475,17 @@ TEST(ServerLobby, LockstepStepsOfOneAddressShareItsBudget) {
   EXPECT_GT(f.metrics.budget_waits.load(), 0u);
 }
 
+TEST(ServerLobby, RealTimeStepsAreChargedToTheAddressBudget) {
+  // A budget that real-time steps have used up makes the same address's lockstep game wait.
+  StepBudget b(100, 10);
+  const TimePoint t0 = TimePoint{} + std::chrono::hours(3);
+  for (int i = 0; i < 30; ++i) b.Charge(t0);  // down to −10 (one burst of debt)
+  auto wait = b.Take(t0);
+  ASSERT_TRUE(wait.has_value());
+  EXPECT_NEAR(std::chrono::duration<double>(*wait - t0).count(), 0.11, 0.005);  // 11 tokens at 100/s
+  EXPECT_FALSE(b.Take(t0 + milliseconds(120)).has_value());
+}
+
 TEST(ServerLobby, OpenSeatExpires) {
   LobbyFixture f;
   auto s = f.Connect();
