@@ -541,6 +541,9 @@ void Game::Finish(const std::string& reason, const Viewer* leaver, const std::st
       out.emplace_back(v.viewer, main);
     }
   }
+  // The game holds its viewers no longer (a viewer's session holds the game: no cycle outlives
+  // the game); game_over still reaches them through `out`.
+  viewers_.clear();
   const std::string kinds = SeatKindsText();
   log::Info("game_end", {{"game", config_.id}, {"layout", config_.layout->name()}, {"seats", kinds},
                          {"reason", record_reason.empty() ? reason : record_reason},

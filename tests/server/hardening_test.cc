@@ -426,6 +426,11 @@ TEST(Hardening, SlowHeadersTimeOut) {
 }
 
 TEST(Hardening, AcceptBacksOffWhenDescriptorsRunOut) {
+#if defined(__SANITIZE_ADDRESS__)
+  // The sanitizers' runtime needs descriptors of its own (its memory checks open pipes): with the
+  // table full it reports false errors. The release build runs this test.
+  GTEST_SKIP() << "needs free descriptors for the sanitizer runtime";
+#endif
   ServerConfig c = Config("emfile");
   Server server(c);
   const int port = server.Start();
