@@ -86,14 +86,14 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     return fail(ErrorCode::kBadMessage, "field 'tick_ms': from " + std::to_string(config_.min_tick_ms) +
                                             " to " + std::to_string(config_.max_tick_ms) +
                                             " on this server");
-  // Free play records games a person plays in (the creator's seat or an open one); a browser's
-  // agent-vs-agent game is only watched.
   {
     const int64_t horizon = m.horizon.value_or(config_.horizon), tick = m.tick_ms.value_or(config_.tick_ms);
     if (!m.lockstep && horizon * tick > int64_t{config_.max_game_minutes} * 60000)
       return fail(ErrorCode::kBadMessage, "fields 'horizon' and 'tick_ms': a game of at most " +
                                               std::to_string(config_.max_game_minutes) + " minutes on this server");
   }
+  // Free play records games a person plays in (the creator's seat or an open one); a browser's
+  // agent-vs-agent game is only watched.
   const bool record = creator_is_bot ? config_.record_bot_games : config_.record_free_play && (me > 0 || open > 0);
   if (m.record && *m.record != record)
     return fail(ErrorCode::kNotAllowed,
@@ -101,21 +101,24 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
                     (creator_is_bot ? "bot games are " : "free-play games are ") +
                     (record ? "recorded" : "not recorded"));
 
+  // The game caps, checked under mu_: first before any agent is built (a refused create must not
+  // cost a checkpoint load), again when the game is added (another create may have come between).
+  auto full = [&]() -> bool {
+    const auto it = games_per_address_.find(address);  // find: a refused address adds no entry
+    const bool server_full = static_cast<int>(games_.size()) >= config_.max_games;
+    if (!server_full && (it == games_per_address_.end() || it->second < config_.max_games_per_ip)) return false;
+    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
+    log::Limited(log::Level::kWarn, "refused", address,
+                 {{"what", "game"}, {"why", server_full ? "max_games" : "max_games_per_ip"}, {"address", address}});
+    fail(ErrorCode::kCapacity, server_full ? "the server is full (" + std::to_string(config_.max_games) +
+                                                 " games); try again shortly"
+                                           : "this address already has " + std::to_string(config_.max_games_per_ip) +
+                                                 " games running; finish one first");
+    return true;
+  };
   {
-    // The caps first: a refused create must not cost a checkpoint load.
     std::lock_guard<std::mutex> lock(mu_);
-    if (static_cast<int>(games_.size()) >= config_.max_games ||
-        games_per_address_[address] >= config_.max_games_per_ip) {
-      if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-      log::Limited(log::Level::kWarn, "refused", address,
-                   {{"what", "game"}, {"why", static_cast<int>(games_.size()) >= config_.max_games ? "max_games" : "max_games_per_ip"},
-                    {"address", address}});
-      return fail(ErrorCode::kCapacity, static_cast<int>(games_.size()) >= config_.max_games
-                                            ? "the server is full (" + std::to_string(config_.max_games) +
-                                                  " games); try again shortly"
-                                            : "this address already has " + std::to_string(config_.max_games_per_ip) +
-                                                  " games running; finish one first");
-    }
+    if (full()) return out;
   }
   std::vector<std::pair<std::string, std::unique_ptr<agents::Agent>>> made(m.seats.size());
   for (size_t i = 0; i < m.seats.size(); ++i) {
@@ -150,19 +153,7 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
   if (!layout) return fail(ErrorCode::kBadLayout, layout_error);
   if (layout->num_players() != 2)
     return fail(ErrorCode::kBadLayout, "layout '" + m.layout + "' is not a two-player layout");
-  if (static_cast<int>(games_.size()) >= config_.max_games) {
-    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-    log::Limited(log::Level::kWarn, "refused", address, {{"what", "game"}, {"why", "max_games"}, {"address", address}});
-    return fail(ErrorCode::kCapacity, "the server is full (" + std::to_string(config_.max_games) +
-                                          " games); try again shortly");
-  }
-  if (games_per_address_[address] >= config_.max_games_per_ip) {
-    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-    log::Limited(log::Level::kWarn, "refused", address, {{"what", "game"}, {"why", "max_games_per_ip"}, {"address", address}});
-    return fail(ErrorCode::kCapacity, "this address already has " +
-                                          std::to_string(config_.max_games_per_ip) +
-                                          " games running; finish one first");
-  }
+  if (full()) return out;
 
   GameConfig gc;
   gc.id = NewGameId();
