@@ -9,6 +9,8 @@ goat_add_library(goat_server_core
     core/metrics.cc
     core/game.cc
     core/config.cc
+    core/http.cc
+    core/record.cc
     core/replay.cc
     core/lobby.cc
     core/session.cc
@@ -39,3 +41,18 @@ goat_add_library(goat_server_render
     render/replay.cc
   DEPS goat_server_core ${OpenCV_LIBS})
 target_include_directories(goat_server_render SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+# server/study: study configurations, assignment and the participant flow (routes on the core's
+# route table, games through the lobby); server/store: the SQLite recording. Neither is known to
+# server/core or server/net.
+goat_add_library(goat_server_study
+  SOURCES
+    study/config.cc
+    study/assignment.cc
+  DEPS goat_server_core goat_server_store goat_agents nlohmann_json::nlohmann_json)
+find_package(SQLite3 REQUIRED)  # Debian libsqlite3-dev
+goat_add_library(goat_server_store
+  SOURCES
+    store/sqlite.cc
+    store/store.cc
+  DEPS goat_server_core SQLite::SQLite3 Threads::Threads)

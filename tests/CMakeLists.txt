@@ -43,7 +43,7 @@ add_test(NAME e2e_browser_play
 set_tests_properties(e2e_browser_play PROPERTIES TIMEOUT 240 LABELS "e2e" RUN_SERIAL TRUE)
 
 goat_add_test(server_core_tests
-  SOURCES server/core_test.cc
+  SOURCES server/core_test.cc server/plan_test.cc
   DEPS goat_server_core nlohmann_json::nlohmann_json
   LABELS unit)
 goat_add_test(server_net_tests

@@ -26,55 +26,27 @@ class EmbeddedAgent final : public SeatAgent {
     agent_->Reset(layout, seat);
     ready_.reset();
   }
-  void Begin(const ov::State& state) override { ready_ = agent_->Act(state, rng_); }
+  void Begin(const ov::State& state) override {
+    const auto start = Clock::now();
+    ready_ = agent_->Act(state, rng_);
+    compute_ms_ = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+  }
   std::optional<int> Ready() const override { return ready_; }
+  double compute_ms() const override { return compute_ms_; }
 
  private:
   std::unique_ptr<agents::Agent> agent_;
   Rng rng_;
   std::optional<int> ready_;
+  double compute_ms_ = -1;
 };
 
 double Ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
-
-// ,"<codes_key>":[a0,a1],"sparse_r_by_agent":[..],"shaped_r_by_agent":[..],"events":{..}
-void AppendStepDetail(std::string& out, const char* codes_key, const uint8_t* joint,
-                      const ov::StepResult& r, int n) {
-  out += ",\"";
-  out += codes_key;
-  out += "\":[";
-  for (int i = 0; i < n; ++i) out += (i ? "," : "") + std::to_string(joint[i]);
-  out += "],\"sparse_r_by_agent\":[";
-  for (int i = 0; i < n; ++i) {
-    if (i) out += ',';
-    AppendNumber(out, r.sparse[i]);
-  }
-  out += "],\"shaped_r_by_agent\":[";
-  for (int i = 0; i < n; ++i) {
-    if (i) out += ',';
-    AppendNumber(out, r.shaped[i]);
-  }
-  out += "],\"events\":";
-  ov::AppendEventsJson(out, r, n);
-}
-
 
 }  // namespace
 
 std::unique_ptr<SeatAgent> MakeEmbeddedAgent(std::unique_ptr<agents::Agent> agent, uint64_t seed) {
   return std::make_unique<EmbeddedAgent>(std::move(agent), seed);
-}
-
-void AppendNumber(std::string& out, double x) {
-  if (!std::isfinite(x)) {
-    out += "null";
-  } else if (x == std::floor(x) && std::fabs(x) < 1e15) {
-    out += std::to_string(static_cast<int64_t>(x));
-  } else {
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.17g", x);
-    out += buf;
-  }
 }
 
 std::string LayoutTitle(const std::string& name) {
@@ -96,23 +68,6 @@ std::string TitleCase(const std::string& name) {
     }
   }
   return t;
-}
-
-static std::string TerrainJson(const ov::Layout& layout) {
-  std::string out = "[";
-  for (size_t y = 0; y < layout.grid_rows().size(); ++y) {
-    if (y) out += ',';
-    out += '[';
-    const std::string& row = layout.grid_rows()[y];
-    for (size_t x = 0; x < row.size(); ++x) {
-      if (x) out += ',';
-      out += '"';
-      out += row[x];
-      out += '"';
-    }
-    out += ']';
-  }
-  return out + "]";
 }
 
 std::string LayoutJson(const ov::Layout& layout) {
@@ -138,6 +93,7 @@ Game::Game(GameConfig config, std::vector<SeatInit> seats) : config_(std::move(c
     Seat& s = seats_[i];
     s.kind = seats[i].kind;
     s.player_id = seats[i].player_id;
+    s.join_key = seats[i].join_key;
     if (s.kind == SeatKind::kAgent) {
       if (!seats[i].agent) throw std::invalid_argument("an agent seat needs an agent");
       s.agent = std::move(seats[i].agent);
@@ -163,6 +119,12 @@ bool Game::waiting_for_players() const {
                      [](const Seat& s) { return s.kind == SeatKind::kOpen; });
 }
 
+bool Game::open_to_anyone() const {
+  return phase_ == Phase::kWaiting && std::any_of(seats_.begin(), seats_.end(), [](const Seat& s) {
+           return s.kind == SeatKind::kOpen && s.join_key.empty();
+         });
+}
+
 Game::ViewerEntry* Game::FindViewer(const Viewer* v) {
   for (auto& e : viewers_)
     if (e.viewer.get() == v) return &e;
@@ -176,26 +138,51 @@ const Game::ViewerEntry* Game::FindViewer(const Viewer* v) const {
 bool Game::HasViewer(const Viewer* v) const { return FindViewer(v) != nullptr; }
 
 int Game::Join(std::shared_ptr<Viewer> viewer, std::optional<int> seat, bool detail, SeatKind kind,
-               const std::string& player_id) {
-  if (phase_ != Phase::kWaiting) return -1;
+               const std::string& player_id, const std::string& key) {
+  if (phase_ == Phase::kOver) return -1;
   int chosen = -1;
-  if (seat) {
-    if (*seat >= 0 && *seat < static_cast<int>(seats_.size()) &&
-        seats_[*seat].kind == SeatKind::kOpen)
-      chosen = *seat;
+  if (!key.empty()) {
+    // A keyed seat (a plan's participant): joinable while the game waits, and again while it is
+    // paused for that seat's dropped player; a second connection with the key takes the seat over.
+    for (size_t i = 0; i < seats_.size() && chosen < 0; ++i) {
+      const Seat& s = seats_[i];
+      if (!s.join_key.empty() && ConstantTimeEqual(s.join_key, key) && (!seat || *seat == static_cast<int>(i)))
+        chosen = static_cast<int>(i);
+    }
+    if (chosen < 0) return -1;
+    if (seats_[chosen].kind != SeatKind::kOpen) {  // take-over: the old connection is superseded
+      for (auto it = viewers_.begin(); it != viewers_.end(); ++it) {
+        auto& seats = it->seats;
+        if (std::find(seats.begin(), seats.end(), chosen) == seats.end()) continue;
+        std::shared_ptr<Viewer> old = it->viewer;
+        viewers_.erase(it);
+        old->Superseded();
+        break;
+      }
+      seats_[chosen].kind = SeatKind::kOpen;
+    }
   } else {
-    for (size_t i = 0; i < seats_.size() && chosen < 0; ++i)
-      if (seats_[i].kind == SeatKind::kOpen) chosen = static_cast<int>(i);
+    if (phase_ != Phase::kWaiting) return -1;
+    auto joinable = [&](size_t i) { return seats_[i].kind == SeatKind::kOpen && seats_[i].join_key.empty(); };
+    if (seat) {
+      if (*seat >= 0 && *seat < static_cast<int>(seats_.size()) && joinable(*seat)) chosen = *seat;
+    } else {
+      for (size_t i = 0; i < seats_.size() && chosen < 0; ++i)
+        if (joinable(i)) chosen = static_cast<int>(i);
+    }
+    if (chosen < 0) return -1;
   }
-  if (chosen < 0) return -1;
   seats_[chosen].kind = kind;
-  seats_[chosen].player_id = player_id;
+  if (seats_[chosen].join_key.empty() || seats_[chosen].player_id.empty()) seats_[chosen].player_id = player_id;
   ViewerEntry* v = FindViewer(viewer.get());
   if (!v) {
     viewers_.push_back({std::move(viewer), {}, detail});
     v = &viewers_.back();
   }
   v->seats.push_back(chosen);
+  // Joined while running (a take-over): the newcomer needs the current state.
+  if (phase_ == Phase::kRunning && !paused_) v->viewer->Send(
+      std::make_shared<const std::string>(GameStartJson(v->seats, /*resumed=*/true)), true);
   return chosen;
 }
 
@@ -205,10 +192,10 @@ void Game::AddSpectator(std::shared_ptr<Viewer> viewer) {
   if (phase_ == Phase::kRunning) SendGameStart(viewers_.back());
 }
 
-std::string Game::GameStartJson(const std::vector<int>& you) const {
+std::string Game::GameStartJson(const std::vector<int>& you, bool resumed) const {
   const int steps_left = config_.horizon - state_.timestep;
   std::string out = "{\"type\":\"game_start\",\"game_id\":" + JsonString(config_.id) +
-                    ",\"resumed\":false,\"layout\":" + layout_json_ + ",\"you\":[";
+                    ",\"resumed\":" + (resumed ? "true" : "false") + ",\"layout\":" + layout_json_ + ",\"you\":[";
   for (size_t i = 0; i < you.size(); ++i) out += (i ? "," : "") + std::to_string(you[i]);
   out += "],\"colors\":[";
   static const char* kColors[] = {"blue", "green", "orange", "purple", "red"};
@@ -222,14 +209,16 @@ std::string Game::GameStartJson(const std::vector<int>& you) const {
     static const char* kKinds[] = {"open", "human", "bot", "agent"};
     out += i ? ",{" : "{";
     out += "\"kind\":\"" + std::string(kKinds[static_cast<int>(seats_[i].kind)]) + "\"";
-    if (seats_[i].kind == SeatKind::kAgent) out += ",\"agent\":" + JsonString(seats_[i].agent_name);
+    // Masked (a study): no agent name reaches the participant.
+    if (seats_[i].kind == SeatKind::kAgent && !config_.masked) out += ",\"agent\":" + JsonString(seats_[i].agent_name);
     out += '}';
   }
   out += "],\"horizon\":" + std::to_string(config_.horizon) +
          ",\"tick_ms\":" + std::to_string(config_.tick_ms) + ",\"sync\":\"" +
          (config_.lockstep ? "lockstep" : "realtime") + "\",\"countdown_ms\":" +
-         std::to_string(config_.lockstep ? 0 : config_.countdown_ms) +
-         ",\"seed\":" + std::to_string(config_.seed) + ",\"state\":";
+         std::to_string(config_.lockstep ? 0 : config_.countdown_ms);
+  if (!config_.masked) out += ",\"seed\":" + std::to_string(config_.seed);
+  out += ",\"state\":";
   ov::AppendStateJson(out, *config_.layout, state_, ov::StateFormat::kPackage);
   out += ",\"timestep\":" + std::to_string(state_.timestep) + ",\"score\":";
   AppendNumber(out, score_);
@@ -240,10 +229,14 @@ std::string Game::GameStartJson(const std::vector<int>& you) const {
 }
 
 void Game::SendGameStart(ViewerEntry& v) {
-  v.viewer->Send(std::make_shared<const std::string>(GameStartJson(v.seats)), true);
+  v.viewer->Send(std::make_shared<const std::string>(GameStartJson(v.seats, false)), true);
 }
 
 void Game::Start(TimePoint now) {
+  if (paused_) {
+    if (!waiting_for_players()) Resume(now);
+    return;
+  }
   if (phase_ != Phase::kWaiting || waiting_for_players()) return;
   phase_ = Phase::kRunning;
   t0_ = config_.lockstep ? now : now + std::chrono::milliseconds(config_.countdown_ms);
@@ -272,6 +265,10 @@ ActionOutcome Game::OnAction(const Viewer* viewer, int action, bool repeat,
   const ViewerEntry* v = FindViewer(viewer);
   if (!v || v->seats.empty()) return ActionOutcome::kNotYourSeat;
   if (phase_ != Phase::kRunning) return ActionOutcome::kNotPlaying;
+  if (paused_) {
+    ++dropped_inputs_;
+    return ActionOutcome::kDropped;
+  }
   // A connection holding several seats steers the first (bots normally hold one).
   Seat& seat = seats_[v->seats.front()];
   if (config_.lockstep) {
@@ -292,14 +289,14 @@ ActionOutcome Game::OnAction(const Viewer* viewer, int action, bool repeat,
     if (config_.metrics) config_.metrics->dropped_inputs.fetch_add(1, std::memory_order_relaxed);
     return ActionOutcome::kDropped;
   };
-  if (now < t0_) return drop();  // countdown: dropped, not queued
+  if (now < t0_ || now < resume_at_) return drop();  // countdown: dropped, not queued
   if (t && *t < state_.timestep) {
     ++dropped_inputs_;
     return ActionOutcome::kStale;
   }
   auto cap = static_cast<size_t>(config_.queue_capacity);
   if (repeat ? !seat.queue.empty() : seat.queue.size() >= cap) return drop();
-  seat.queue.push_back(action);
+  seat.queue.push_back({action, repeat, now});
   return ActionOutcome::kQueued;
 }
 
@@ -320,7 +317,21 @@ void Game::LockstepStep(TimePoint now) {
     }
   }
   budget_wait_.reset();
+  if (HoldForStore(now)) return;
   DoStep(now, 0);
+}
+
+bool Game::HoldForStore(TimePoint now) {
+  if (!config_.recorder || config_.recorder->Durable()) {
+    store_wait_.reset();
+    return false;
+  }
+  if (!store_wait_) {
+    ++store_waits_;
+    if (config_.metrics) config_.metrics->store_waits.fetch_add(1, std::memory_order_relaxed);
+  }
+  store_wait_ = now + std::chrono::milliseconds(1);
+  return true;
 }
 
 bool Game::LockstepComplete() const {
@@ -332,6 +343,8 @@ bool Game::LockstepComplete() const {
 std::optional<TimePoint> Game::NextWake() const {
   if (phase_ == Phase::kWaiting) return config_.join_deadline;
   if (phase_ != Phase::kRunning) return std::nullopt;
+  if (paused_) return pause_deadline_;
+  if (store_wait_) return store_wait_;
   if (grace_until_) return grace_until_;
   if (config_.lockstep && LockstepComplete()) return budget_wait_ ? *budget_wait_ : t0_;  // at once
   return next_tick_;
@@ -343,9 +356,14 @@ void Game::OnWake(TimePoint now) {
     return;
   }
   if (phase_ != Phase::kRunning) return;
+  if (paused_) {
+    if (now >= pause_deadline_) Finish("interrupted", nullptr);
+    return;
+  }
   if (config_.lockstep) {
     if (LockstepComplete()) {
       if (budget_wait_ && now < *budget_wait_) return;
+      if (store_wait_ && now < *store_wait_) return;
       LockstepStep(now);
       return;
     }
@@ -358,6 +376,7 @@ void Game::OnWake(TimePoint now) {
     return;
   }
   if (now < next_tick_) return;
+  if (HoldForStore(now)) return;
   if (!grace_until_) {
     pending_late_ms_ = Ms(now - next_tick_);
     bool all_ready = true;
@@ -376,10 +395,15 @@ void Game::DoStep(TimePoint now, double late_ms) {
   const int n = static_cast<int>(seats_.size());
   uint8_t joint[ov::kMaxPlayers] = {};
   bool missed[ov::kMaxPlayers] = {};
+  struct Input {
+    const char* kind = "none";
+    double age_ms = -1;
+  } inputs[ov::kMaxPlayers];
   for (int i = 0; i < n; ++i) {
     Seat& s = seats_[i];
     int a = kStay;
     if (s.kind == SeatKind::kAgent) {
+      inputs[i].kind = "agent";
       auto got = s.agent->Ready();
       if (got) {
         a = *got;
@@ -387,10 +411,16 @@ void Game::DoStep(TimePoint now, double late_ms) {
         missed[i] = true;
       }
     } else if (config_.lockstep) {
-      if (s.lockstep_action) a = *s.lockstep_action;
+      if (s.lockstep_action) {
+        a = *s.lockstep_action;
+        inputs[i].kind = "bot";
+      }
       s.lockstep_action.reset();
     } else if (!s.queue.empty()) {
-      a = s.queue.front();
+      const QueuedInput& q = s.queue.front();
+      a = q.action;
+      inputs[i].kind = q.repeat ? "repeat" : "key";
+      inputs[i].age_ms = std::max(0.0, Ms(now - q.at));
       s.queue.pop_front();
     }
     joint[i] = static_cast<uint8_t>(a);
@@ -443,38 +473,32 @@ void Game::DoStep(TimePoint now, double late_ms) {
   const double time_left = steps_left * config_.tick_ms / 1000.0;
 
   if (config_.recorder) {
-    std::string line = "{\"state\":";
-    ov::AppendStateJson(line, L, before, ov::StateFormat::kPackage);
-    line += ",\"joint_action\":";
-    ov::AppendJointActionJson(line, joint, n);
-    line += ",\"reward\":";
-    AppendNumber(line, reward);
-    line += ",\"score\":";
-    AppendNumber(line, score_);
-    line += ",\"time_left\":";
-    AppendNumber(line, time_left);
-    line += ",\"time_elapsed\":";
-    AppendNumber(line, config_.lockstep ? 0.0 : std::max(0.0, Ms(now - t0_)) / 1000.0);
-    line += ",\"cur_gameloop\":" + std::to_string(t + 1) + ",\"layout\":" + terrain_json_ +
-            ",\"layout_name\":" + JsonString(L.name()) +
-            ",\"trial_id\":" + JsonString(config_.trial_id);
-    for (int i = 0; i < n; ++i)
-      line += ",\"player_" + std::to_string(i) + "_id\":" + JsonString(seats_[i].player_id);
-    for (int i = 0; i < n; ++i)
-      line += ",\"player_" + std::to_string(i) + "_is_human\":" +
-              (seats_[i].kind == SeatKind::kHuman ? "true" : "false");
-    line += ",\"t\":" + std::to_string(t);
-    AppendStepDetail(line, "joint_action_codes", joint, r, n);
-    line += ",\"agent_deadline_missed\":";
-    line += any_miss ? "true" : "false";
-    line += ",\"tick_late_ms\":";
-    AppendNumber(line, std::round(late_ms * 1000.0) / 1000.0);
-    line += ",\"old_dynamics\":";
-    line += L.old_dynamics() ? "true" : "false";
-    line += ",\"horizon\":" + std::to_string(config_.horizon) +
-            ",\"tick_ms\":" + std::to_string(config_.tick_ms) +
-            ",\"seed\":" + std::to_string(config_.seed) + "}";
-    config_.recorder->Step(line);
+    StepRecord rec;
+    rec.layout = &L;
+    rec.state = before;
+    rec.num_players = n;
+    std::copy(joint, joint + n, rec.joint.begin());
+    rec.result = r;
+    rec.t = t;
+    rec.reward = reward;
+    rec.score = score_;
+    rec.time_left = time_left;
+    rec.time_elapsed = config_.lockstep ? 0.0 : std::max(0.0, Ms(now - t0_) - paused_ms_) / 1000.0;
+    rec.trial_id = config_.trial_id;
+    rec.agent_deadline_missed = any_miss;
+    rec.tick_late_ms = late_ms;
+    rec.horizon = config_.horizon;
+    rec.tick_ms = config_.tick_ms;
+    rec.seed = config_.seed;
+    for (int i = 0; i < n; ++i) {
+      const Seat& s = seats_[i];
+      rec.player_ids.push_back(s.player_id);
+      rec.is_human.push_back(s.kind == SeatKind::kHuman);
+      rec.input.push_back(inputs[i].kind);
+      rec.input_age_ms.push_back(inputs[i].age_ms);
+      rec.agent_ms.push_back(s.kind == SeatKind::kAgent ? s.agent->compute_ms() : -1.0);
+    }
+    config_.recorder->Step(rec);
   }
 
   std::string plain = "{\"type\":\"state\",\"game_id\":" + JsonString(config_.id) +
@@ -572,11 +596,55 @@ void Game::End(const std::string& reason) {
   Finish(reason, nullptr);
 }
 
-bool Game::RemoveViewer(const Viewer* viewer, bool send_left) {
+void Game::Pause(TimePoint now) {
+  if (paused_ || phase_ != Phase::kRunning) return;
+  paused_ = true;
+  ++pauses_;
+  pause_started_ = now;
+  pause_deadline_ = now + std::chrono::milliseconds(config_.pause_grace_ms);
+  grace_until_.reset();
+  store_wait_.reset();
+  log::Info("game_paused", {{"game", config_.id}, {"t", state_.timestep}, {"grace_ms", config_.pause_grace_ms}});
+  const std::string msg = "{\"type\":\"paused\",\"game_id\":" + JsonString(config_.id) +
+                          ",\"reason\":\"partner_disconnected\",\"grace_ms\":" +
+                          std::to_string(config_.pause_grace_ms) + "}";
+  Broadcast(msg, "", true);
+}
+
+void Game::Resume(TimePoint now) {
+  if (!paused_) return;
+  paused_ = false;
+  const auto countdown = std::chrono::milliseconds(config_.lockstep ? 0 : config_.countdown_ms);
+  // The pause and the countdown after it are not game time.
+  paused_ms_ += Ms(now - pause_started_) + static_cast<double>(countdown.count());
+  total_pause_ms_ += Ms(now - pause_started_);
+  resume_at_ = now + countdown;
+  next_tick_ = resume_at_ + std::chrono::milliseconds(config_.lockstep ? config_.lockstep_timeout_ms : config_.tick_ms);
+  log::Info("game_resumed", {{"game", config_.id}, {"t", state_.timestep}, {"paused_ms", std::round(Ms(now - pause_started_))}});
+  for (auto& v : viewers_)
+    v.viewer->Send(std::make_shared<const std::string>(GameStartJson(v.seats, /*resumed=*/true)), true);
+  BeginAgents();
+}
+
+bool Game::RemoveViewer(const Viewer* viewer, bool send_left, std::optional<TimePoint> now) {
   auto it = std::find_if(viewers_.begin(), viewers_.end(),
                          [&](const ViewerEntry& e) { return e.viewer.get() == viewer; });
   if (it == viewers_.end()) return false;
   const bool player = !it->seats.empty();
+  // A keyed human seat of a game that pauses: a dropped connection pauses the game for the grace
+  // period; the player may join again with the key (spec §5.3).
+  if (player && !send_left && now && config_.pause_grace_ms > 0 && phase_ != Phase::kOver &&
+      std::all_of(it->seats.begin(), it->seats.end(), [&](int i) {
+        return seats_[i].kind == SeatKind::kHuman && !seats_[i].join_key.empty();
+      })) {
+    for (int i : it->seats) {
+      seats_[i].kind = SeatKind::kOpen;
+      seats_[i].queue.clear();
+    }
+    viewers_.erase(it);
+    if (phase_ == Phase::kRunning) Pause(*now);
+    return true;
+  }
   if (player && phase_ != Phase::kOver) {
     // The leaver hears `left` only if it asked to leave (a dropped connection hears nothing).
     std::shared_ptr<Viewer> keep = it->viewer;

@@ -19,7 +19,7 @@
 #include "game/rng.h"
 #include "server/core/limits.h"
 #include "server/core/metrics.h"
-#include "server/core/replay.h"
+#include "server/core/record.h"
 
 namespace goat::server {
 
@@ -33,6 +33,8 @@ class Viewer {
  public:
   virtual ~Viewer() = default;
   virtual void Send(std::shared_ptr<const std::string> message, bool control) = 0;
+  // Another connection took this one's seat over (a second tab): a connection closes (4001).
+  virtual void Superseded() {}
 };
 
 // An AI seat played inside the server. Begin starts the computation of the action for a state;
@@ -45,6 +47,8 @@ class SeatAgent {
   virtual void Reset(const overcooked::Layout& layout, int seat) = 0;
   virtual void Begin(const overcooked::State& state) = 0;
   virtual std::optional<int> Ready() const = 0;
+  // Milliseconds the last Begin took to compute (-1: unknown, e.g. remote).
+  virtual double compute_ms() const { return -1; }
 };
 // Wraps a registry agent; its random generator is seeded with `seed`.
 std::unique_ptr<SeatAgent> MakeEmbeddedAgent(std::unique_ptr<agents::Agent> agent, uint64_t seed);
@@ -68,6 +72,11 @@ struct GameConfig {
   std::shared_ptr<StepBudget> step_budget;
   // A game still waiting for a player at this time ends with reason "expired".
   std::optional<TimePoint> join_deadline;
+  // > 0: a keyed human seat whose connection drops pauses the game this long (then it ends
+  // "interrupted"); 0: a dropped player ends the game.
+  int pause_grace_ms = 0;
+  // A study's game: game_start names no agent and no seed.
+  bool masked = false;
 };
 
 enum class SeatKind { kOpen, kHuman, kBot, kAgent };
@@ -78,6 +87,9 @@ struct SeatInit {
   std::shared_ptr<Viewer> viewer;    // kHuman / kBot
   bool detail = false;
   std::string player_id;  // recorded as player_k_id
+  // kOpen: only a join presenting this key takes the seat (and may take it over, or rejoin a
+  // paused game); "": anyone may join.
+  std::string join_key;
 };
 
 enum class ActionOutcome { kQueued, kDropped, kStale, kDuplicate, kNotPlaying, kNotYourSeat };
@@ -96,6 +108,8 @@ class Game {
   int timestep() const { return state_.timestep; }
   double score() const { return score_; }
   bool waiting_for_players() const;
+  // Waiting, with a seat any connection may join (no key).
+  bool open_to_anyone() const;
   bool started() const { return phase_ != Phase::kWaiting; }
   bool over() const { return phase_ == Phase::kOver; }
   const std::string& over_reason() const { return over_reason_; }
@@ -105,7 +119,7 @@ class Game {
   // Binds an open seat (the given one, or the first open) to a connection; returns the seat or
   // -1 if none is open.
   int Join(std::shared_ptr<Viewer> viewer, std::optional<int> seat, bool detail, SeatKind kind,
-           const std::string& player_id);
+           const std::string& player_id, const std::string& key = "");
   void AddSpectator(std::shared_ptr<Viewer> viewer);
   // Starts the round: game_start to every viewer, countdown (none in lockstep).
   void Start(TimePoint now);
@@ -118,7 +132,11 @@ class Game {
   void OnWake(TimePoint now);
   // A connection left or dropped: a player's departure ends the game (`left` to it if it asked,
   // `partner_left` to the others); a spectator is just removed. Returns true if it was in the game.
-  bool RemoveViewer(const Viewer* viewer, bool send_left);
+  // With `now` and pause_grace_ms, a keyed human seat's drop pauses the game instead.
+  bool RemoveViewer(const Viewer* viewer, bool send_left, std::optional<TimePoint> now = std::nullopt);
+  bool paused() const { return paused_; }
+  int pauses() const { return pauses_; }
+  double total_pause_ms() const { return total_pause_ms_; }
   // Ends the game now with `reason` (e.g. "server_shutdown", "aborted").
   void End(const std::string& reason);
   bool HasViewer(const Viewer* viewer) const;
@@ -129,6 +147,7 @@ class Game {
   const std::vector<float>& lateness_ms() const { return lateness_ms_; }
   int deadline_misses() const { return deadline_misses_; }
   int dropped_inputs() const { return dropped_inputs_; }
+  int store_waits() const { return store_waits_; }
 
   // Called once when the game is over (game_over may still wait for the replay's fsync).
   std::function<void(Game&)> on_over;
@@ -137,13 +156,19 @@ class Game {
 
  private:
   enum class Phase { kWaiting, kRunning, kOver };
+  struct QueuedInput {
+    int action = 4;
+    bool repeat = false;
+    TimePoint at{};  // arrival
+  };
   struct Seat {
     SeatKind kind = SeatKind::kOpen;
     std::unique_ptr<SeatAgent> agent;
     std::string agent_name;
     std::string player_id;
-    std::deque<int> queue;           // realtime input queue
+    std::deque<QueuedInput> queue;   // realtime input queue
     std::optional<int> lockstep_action;
+    std::string join_key;
   };
   struct ViewerEntry {
     std::shared_ptr<Viewer> viewer;
@@ -153,12 +178,16 @@ class Game {
 
   void Broadcast(const std::string& plain, const std::string& detailed, bool control);
   void SendGameStart(ViewerEntry& v);
-  std::string GameStartJson(const std::vector<int>& you) const;
+  std::string GameStartJson(const std::vector<int>& you, bool resumed) const;
+  void Pause(TimePoint now);
+  void Resume(TimePoint now);
   void DoStep(TimePoint now, double late_ms);
   void BeginAgents();
   bool LockstepComplete() const;
   // Steps a complete lockstep set now if the step budget allows, else waits for it.
   void LockstepStep(TimePoint now);
+  // True (and a wake in 1 ms) while the recorder's steps so far are not durable yet.
+  bool HoldForStore(TimePoint now);
   std::string SeatKindsText() const;  // "human,agent"
   // reason: what game_over says; record_reason (default: reason): what the replay and the log
   // say ("leave" or "disconnect" where the players hear "left").
@@ -181,11 +210,18 @@ class Game {
   double pending_late_ms_ = 0;
   int lockstep_timeouts_ = 0;
   std::optional<TimePoint> budget_wait_;  // lockstep: the step budget's next token
+  std::optional<TimePoint> store_wait_;   // the recorder's steps are not durable yet
   int late_ticks_ = 0;                    // ticks later than a third of the tick
   TimePoint last_late_log_{};
   std::vector<float> lateness_ms_;
   int deadline_misses_ = 0;
   int dropped_inputs_ = 0;
+  double paused_ms_ = 0;  // time spent paused (and resuming) since t0_ (excluded from time_elapsed)
+  bool paused_ = false;
+  int pauses_ = 0;
+  double total_pause_ms_ = 0;
+  TimePoint pause_started_{}, pause_deadline_{}, resume_at_{};
+  int store_waits_ = 0;   // ticks held back until the recorder's steps were durable
 };
 
 // "Counter Circuit" for counter_circuit_o_1order, "Multi-Strategy Counter" for
@@ -195,7 +231,5 @@ std::string LayoutTitle(const std::string& name);
 std::string TitleCase(const std::string& name);
 // The layout object of game_start: {name, title, width, height, terrain, old_dynamics}.
 std::string LayoutJson(const overcooked::Layout& layout);
-// Appends a number as JSON (integers without a fraction; non-finite as null).
-void AppendNumber(std::string& out, double x);
 
 }  // namespace goat::server

@@ -11,11 +11,16 @@
 namespace goat::server {
 namespace ov = goat::overcooked;
 
+AgentFactory EmbeddedAgentFactory() {
+  return [](const std::string& name, uint64_t seed) { return MakeEmbeddedAgent(agents::MakeAgent(name), seed); };
+}
+
 Lobby::Lobby(ServerConfig config, HostFactory hosts, std::function<TimePoint()> clock,
-             Metrics* metrics)
+             Metrics* metrics, AgentFactory agent_factory)
     : config_(std::move(config)),
       hosts_(std::move(hosts)),
       clock_(std::move(clock)),
+      agent_factory_(std::move(agent_factory)),
       metrics_(metrics),
       replays_(std::make_unique<ReplayStore>(
           config_.replays_dir, static_cast<uint64_t>(config_.replays_quota_mb) << 20)),
@@ -101,26 +106,7 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
                     (creator_is_bot ? "bot games are " : "free-play games are ") +
                     (record ? "recorded" : "not recorded"));
 
-  // The game caps, checked under mu_: first before any agent is built (a refused create must not
-  // cost a checkpoint load), again when the game is added (another create may have come between).
-  auto full = [&]() -> bool {
-    const auto it = games_per_address_.find(address);  // find: a refused address adds no entry
-    const bool server_full = static_cast<int>(games_.size()) >= config_.max_games;
-    if (!server_full && (it == games_per_address_.end() || it->second < config_.max_games_per_ip)) return false;
-    if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
-    log::Limited(log::Level::kWarn, "refused", address,
-                 {{"what", "game"}, {"why", server_full ? "max_games" : "max_games_per_ip"}, {"address", address}});
-    fail(ErrorCode::kCapacity, server_full ? "the server is full (" + std::to_string(config_.max_games) +
-                                                 " games); try again shortly"
-                                           : "this address already has " + std::to_string(config_.max_games_per_ip) +
-                                                 " games running; finish one first");
-    return true;
-  };
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    if (full()) return out;
-  }
-  std::vector<std::pair<std::string, std::unique_ptr<agents::Agent>>> made(m.seats.size());
+  // Free play checks each agent against the server's offer before any is built.
   for (size_t i = 0; i < m.seats.size(); ++i) {
     if (m.seats[i].kind != SeatKindSpec::kAgent) continue;
     const std::string& name = m.seats[i].agent;
@@ -140,8 +126,79 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
                                             name + "' is not offered on " + m.layout +
                                             " (offered: " + known + ")");
     }
+  }
+  GameSpec spec;
+  spec.layout = m.layout;
+  spec.old_dynamics = m.old_dynamics;
+  spec.horizon = m.horizon.value_or(config_.horizon);
+  spec.tick_ms = m.tick_ms.value_or(config_.tick_ms);
+  spec.lockstep = m.lockstep;
+  spec.seed = m.seed;
+  spec.record_replay = record;
+  spec.address = address;
+  if (me == 0) spec.spectator = creator;  // agent vs agent (or open seats): watch
+  for (const auto& seat : m.seats) {
+    SeatPlan p;
+    switch (seat.kind) {
+      case SeatKindSpec::kMe:
+        p.kind = creator_is_bot ? SeatKind::kBot : SeatKind::kHuman;
+        p.viewer = creator;
+        p.detail = m.detail;
+        p.player_id = player_id;
+        break;
+      case SeatKindSpec::kAgent:
+        p.kind = SeatKind::kAgent;
+        p.agent = seat.agent;
+        break;
+      case SeatKindSpec::kOpen:
+        p.kind = SeatKind::kOpen;
+        break;
+    }
+    spec.seats.push_back(std::move(p));
+  }
+  return CreateGame(std::move(spec), m.id);
+}
+
+bool Lobby::Full(const std::string& address, std::optional<ProtocolError>* error, std::optional<int64_t> ref) {
+  const auto it = games_per_address_.find(address);  // find: a refused address adds no entry
+  const bool server_full = static_cast<int>(games_.size()) >= config_.max_games;
+  if (!server_full && (it == games_per_address_.end() || it->second < config_.max_games_per_ip)) return false;
+  if (metrics_) metrics_->refused_games.fetch_add(1, std::memory_order_relaxed);
+  log::Limited(log::Level::kWarn, "refused", address,
+               {{"what", "game"}, {"why", server_full ? "max_games" : "max_games_per_ip"}, {"address", address}});
+  *error = ProtocolError{ErrorCode::kCapacity,
+                         server_full ? "the server is full (" + std::to_string(config_.max_games) +
+                                           " games); try again shortly"
+                                     : "this address already has " + std::to_string(config_.max_games_per_ip) +
+                                           " games running; finish one first",
+                         ref};
+  return true;
+}
+
+Lobby::Created Lobby::CreateGame(GameSpec spec, std::optional<int64_t> ref) {
+  Created out;
+  auto fail = [&](ErrorCode code, std::string message) {
+    out.error = ProtocolError{code, std::move(message), ref};
+    return out;
+  };
+  // The game caps, checked under mu_: first before any agent is built (a refused game must not
+  // cost a checkpoint load), again when the game is added (another may have come between).
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (Full(spec.address, &out.error, ref)) return out;
+  }
+  Rng seeds(0);
+  uint64_t seed = 0;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    seed = spec.seed.value_or(id_rng_.Next() >> 11);
+  }
+  seeds = Rng(seed);
+  std::vector<std::unique_ptr<SeatAgent>> made(spec.seats.size());
+  for (size_t i = 0; i < spec.seats.size(); ++i) {
+    if (spec.seats[i].kind != SeatKind::kAgent) continue;
     try {
-      made[i] = {name, agents::MakeAgent(name)};
+      made[i] = agent_factory_(spec.seats[i].agent, seeds.Fork(i + 1).Next());
     } catch (const InputError& e) {
       return fail(ErrorCode::kBadAgent, e.what());
     }
@@ -149,27 +206,31 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
 
   std::lock_guard<std::mutex> lock(mu_);
   std::string layout_error;
-  auto layout = LayoutFor(m.layout, m.old_dynamics, &layout_error);
+  auto layout = LayoutFor(spec.layout, spec.old_dynamics, &layout_error);
   if (!layout) return fail(ErrorCode::kBadLayout, layout_error);
-  if (layout->num_players() != 2)
-    return fail(ErrorCode::kBadLayout, "layout '" + m.layout + "' is not a two-player layout");
-  if (full()) return out;
+  if (layout->num_players() != static_cast<int>(spec.seats.size()))
+    return fail(ErrorCode::kBadLayout, "layout '" + spec.layout + "' is not a " +
+                                           std::to_string(spec.seats.size()) + "-player layout");
+  if (Full(spec.address, &out.error, ref)) return out;
 
   GameConfig gc;
   gc.id = NewGameId();
   gc.layout = layout;
-  gc.horizon = m.horizon.value_or(config_.horizon);
-  gc.tick_ms = m.tick_ms.value_or(config_.tick_ms);
-  gc.countdown_ms = config_.countdown_ms;
+  gc.horizon = spec.horizon;
+  gc.tick_ms = spec.tick_ms;
+  gc.countdown_ms = spec.countdown_ms.value_or(config_.countdown_ms);
   gc.agent_grace_ms = config_.agent_grace_ms;
   gc.lockstep_timeout_ms = config_.lockstep_timeout_ms;
-  gc.lockstep = m.lockstep;
-  gc.seed = m.seed.value_or(id_rng_.Next() >> 11);
+  gc.lockstep = spec.lockstep;
+  gc.seed = seed;
   gc.metrics = metrics_;
+  gc.trial_id = spec.trial_id;
+  gc.pause_grace_ms = spec.pause_grace_ms;
+  gc.masked = spec.masked;
   {
     // Every game of an address shares its step budget: lockstep steps wait for tokens, real-time
     // steps (never delayed) are charged to it.
-    auto& weak = budgets_[address];
+    auto& weak = budgets_[spec.address];
     gc.step_budget = weak.lock();
     if (!gc.step_budget) {
       const double rate = config_.max_steps_per_s_per_ip;
@@ -177,9 +238,13 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
       weak = gc.step_budget;
     }
   }
-  if (open > 0)
-    gc.join_deadline = clock_() + std::chrono::seconds(config_.open_seat_timeout_s);
-  if (record) {
+  const bool any_open = std::any_of(spec.seats.begin(), spec.seats.end(),
+                                    [](const SeatPlan& p) { return p.kind == SeatKind::kOpen; });
+  if (any_open)
+    gc.join_deadline = clock_() + std::chrono::seconds(spec.open_seat_timeout_s.value_or(config_.open_seat_timeout_s));
+  if (spec.recorder) {
+    gc.recorder = std::move(spec.recorder);
+  } else if (spec.record_replay) {
     std::time_t wall = std::time(nullptr);
     std::tm tm{};
     gmtime_r(&wall, &tm);
@@ -187,34 +252,30 @@ Lobby::Created Lobby::Create(const ClientMessage& m, const std::shared_ptr<Viewe
     std::strftime(stamp, sizeof stamp, "%Y%m%dT%H%M%SZ", &tm);
     gc.recorder = replays_->Open(std::string(stamp) + "_" + layout->name() + "_" + gc.id + ".jsonl");
   }
-  std::vector<SeatInit> seats(m.seats.size());
-  Rng seeds(gc.seed);
-  for (size_t i = 0; i < m.seats.size(); ++i) {
-    switch (m.seats[i].kind) {
-      case SeatKindSpec::kMe:
-        seats[i].kind = creator_is_bot ? SeatKind::kBot : SeatKind::kHuman;
-        seats[i].viewer = creator;
-        seats[i].detail = m.detail;
-        seats[i].player_id = player_id;
-        break;
-      case SeatKindSpec::kAgent:
-        seats[i].kind = SeatKind::kAgent;
-        seats[i].agent = MakeEmbeddedAgent(std::move(made[i].second), seeds.Fork(i + 1).Next());
-        seats[i].player_id = "ai:" + made[i].first;
-        break;
-      case SeatKindSpec::kOpen:
-        seats[i].kind = SeatKind::kOpen;
-        break;
+  std::vector<SeatInit> seats(spec.seats.size());
+  for (size_t i = 0; i < spec.seats.size(); ++i) {
+    SeatPlan& p = spec.seats[i];
+    seats[i].kind = p.kind;
+    seats[i].viewer = p.viewer;
+    seats[i].detail = p.detail;
+    seats[i].player_id = p.player_id;
+    seats[i].join_key = p.join_key;
+    if (p.kind == SeatKind::kAgent) {
+      seats[i].agent = std::move(made[i]);
+      if (seats[i].player_id.empty()) seats[i].player_id = "ai:" + p.agent;
     }
   }
   auto live = std::make_shared<LiveGame>();
   live->id = gc.id;
-  live->layout = m.layout;
-  live->address = address;
+  live->layout = spec.layout;
+  live->address = spec.address;
   live->game = std::make_shared<Game>(std::move(gc), std::move(seats));
-  ++games_per_address_[address];
-  if (me == 0) live->game->AddSpectator(creator);  // agent vs agent (or open seats): watch
-  live->open_for_join = open > 0;
+  ++games_per_address_[spec.address];
+  if (spec.spectator) live->game->AddSpectator(spec.spectator);
+  // Free play lists games with seats anyone may join; keyed seats are not listed.
+  live->open_for_join = std::any_of(spec.seats.begin(), spec.seats.end(), [](const SeatPlan& p) {
+    return p.kind == SeatKind::kOpen && p.join_key.empty();
+  });
   std::weak_ptr<LiveGame> weak = live;
   live->host = hosts_([this, weak] {
     auto l = weak.lock();
@@ -258,7 +319,7 @@ void Lobby::Run(const std::shared_ptr<LiveGame>& live, std::function<void(Game&)
     if (!live->over) fn(*live->game);
     {
       std::lock_guard<std::mutex> lock(mu_);
-      live->open_for_join = !live->over && live->game->waiting_for_players();
+      live->open_for_join = !live->over && live->game->open_to_anyone();
     }
     if (!live->over) live->host->Arm(live->game->NextWake());
   });

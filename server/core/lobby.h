@@ -33,6 +33,43 @@ class GameHost {
 };
 using HostFactory = std::function<std::shared_ptr<GameHost>(std::function<void()> on_timer)>;
 
+// Builds the AI of a seat from its name (a registry name today; remote agents later), its random
+// generator seeded with `seed`. Throws InputError for a name it cannot make.
+using AgentFactory = std::function<std::unique_ptr<SeatAgent>(const std::string& name, uint64_t seed)>;
+// The registry's agents (agents::MakeAgent), run inside the server.
+AgentFactory EmbeddedAgentFactory();
+
+// One seat of a server-side plan.
+struct SeatPlan {
+  SeatKind kind = SeatKind::kOpen;
+  std::string agent;               // kAgent: the agent's name for the factory
+  std::shared_ptr<Viewer> viewer;  // kHuman / kBot: the connection bound now
+  bool detail = false;
+  std::string player_id;  // recorded as player_k_id ("" for an agent: "ai:<name>")
+  std::string join_key;   // kOpen: only a join with this key takes the seat
+};
+
+// A game the server decides on (free play turns a client's `create` into one after checking it
+// against the config; a study makes one from a participant's plan).
+struct GameSpec {
+  std::string layout;                 // a bundled layout name
+  std::optional<bool> old_dynamics;   // default: the server's offer, else the layout file's
+  std::vector<SeatPlan> seats;
+  int horizon = 400;
+  int tick_ms = 150;
+  std::optional<int> countdown_ms;    // default: the server's
+  bool lockstep = false;
+  std::optional<uint64_t> seed;       // default: random
+  bool record_replay = false;         // write a replay file (server/core/replay)
+  std::shared_ptr<Recorder> recorder; // or record elsewhere (e.g. the study database)
+  std::string trial_id;               // default: the game id
+  std::string address;                // whose budgets it counts against
+  std::shared_ptr<Viewer> spectator;  // watches from the start (e.g. the creator of agent vs agent)
+  std::optional<int> open_seat_timeout_s;  // default: the server's (when a seat is open)
+  int pause_grace_ms = 0;             // see GameConfig
+  bool masked = false;                // see GameConfig
+};
+
 struct LiveGame {
   std::string id;
   std::shared_ptr<Game> game;
@@ -47,7 +84,7 @@ struct LiveGame {
 class Lobby {
  public:
   Lobby(ServerConfig config, HostFactory hosts, std::function<TimePoint()> clock,
-        Metrics* metrics);
+        Metrics* metrics, AgentFactory agent_factory = EmbeddedAgentFactory());
   ~Lobby();
 
   const ServerConfig& config() const { return config_; }
@@ -63,6 +100,9 @@ class Lobby {
   // game is recorded, and each address's budget of concurrent games and lockstep steps.
   Created Create(const ClientMessage& m, const std::shared_ptr<Viewer>& creator, bool creator_is_bot,
                  const std::string& player_id, const std::string& address);
+  // Makes a game from a server-side plan, under the server's game caps (`capacity` when full;
+  // `bad_agent` / `bad_layout` naming what is wrong).
+  Created CreateGame(GameSpec spec, std::optional<int64_t> ref = std::nullopt);
   std::shared_ptr<LiveGame> Find(const std::string& id) const;
   // Runs fn on the game's context, then re-arms its timer.
   void Run(const std::shared_ptr<LiveGame>& live, std::function<void(Game&)> fn);
@@ -76,6 +116,8 @@ class Lobby {
   ReplayStore& replays() { return *replays_; }
 
  private:
+  // The game caps (server, address): true and `*error` set when full.
+  bool Full(const std::string& address, std::optional<ProtocolError>* error, std::optional<int64_t> ref);
   std::shared_ptr<const overcooked::Layout> LayoutFor(const std::string& name,
                                                       std::optional<bool> old_dynamics,
                                                       std::string* error);
@@ -85,6 +127,7 @@ class Lobby {
   ServerConfig config_;
   HostFactory hosts_;
   std::function<TimePoint()> clock_;
+  AgentFactory agent_factory_;
   Metrics* metrics_;
   std::unique_ptr<ReplayStore> replays_;
   mutable std::mutex mu_;

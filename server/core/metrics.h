@@ -39,6 +39,7 @@ struct Metrics {
   std::atomic<uint64_t> protocol_errors{0};
   // Refusals and limits hit (each also logged).
   std::atomic<uint64_t> budget_waits{0};          // lockstep steps held back by the step budget
+  std::atomic<uint64_t> store_waits{0};           // ticks held back until recorded steps were durable
   std::atomic<uint64_t> refused_connections{0};   // connection caps (per address or global)
   std::atomic<uint64_t> refused_games{0};         // game caps (per address or global)
   std::atomic<uint64_t> refused_auth{0};          // bad or missing tokens

@@ -212,9 +212,10 @@ ClientMessage Parse(const json& obj) {
     m.record = f.Bool("record");
     m.detail = f.Bool("detail").value_or(false);
   } else if (type == "join") {
-    Fields f(obj, {"game_id", "seat", "detail"});
+    Fields f(obj, {"game_id", "seat", "detail", "key"});
     m.type = MsgType::kJoin;
     m.game_id = f.RequiredString("game_id");
+    if (f.Get("key")) m.key = f.RequiredString("key");
     if (auto s = f.Int("seat", 0, 1)) m.seat = static_cast<int>(*s);
     m.detail = f.Bool("detail").value_or(false);
   } else if (type == "action") {

@@ -84,6 +84,7 @@ struct ClientMessage {
   // join, spectate
   std::string game_id;
   std::optional<int> seat;
+  std::string key;  // join: the seat's key, for seats a server-side plan reserved ("": none)
   // action
   int action = 4;
   std::optional<int64_t> t;

@@ -60,7 +60,13 @@ class FileRecorder final : public Recorder {
   ~FileRecorder() override {
     if (fd_ >= 0) ::close(fd_);  // never ended (the server died): recovered at the next start
   }
-  void Step(const std::string& line) override {
+  void Step(const StepRecord& step) override {
+    if (truncated_) return;
+    if (terrain_.empty()) terrain_ = TerrainJson(*step.layout);
+    Write(StepRecordJson(step, terrain_));
+  }
+  // One line (no newline), appended to the file.
+  void Write(const std::string& line) {
     if (truncated_) return;
     if (fd_ < 0 && !Create()) return;
     if (!store_.Reserve(line.size() + 1, name_)) {
@@ -107,6 +113,7 @@ class FileRecorder final : public Recorder {
   std::string name_;
   int fd_ = -1;
   bool truncated_ = false;
+  std::string terrain_;
 };
 
 ReplayStore::ReplayStore(std::string dir, uint64_t quota_bytes)

@@ -1,5 +1,5 @@
-// Recording a game as it runs. A Recorder receives each step's record (one JSON line, the
-// overcooked_ai human-data schema plus extras) on the game's context, and the game's end.
+// Recording a game as it runs to a replay file: each step's record (server/core/record.h) becomes
+// one JSON line (the overcooked_ai human-data schema plus extras).
 // ReplayStore writes each recorded game to its own file in the replay folder:
 //   - steps are appended (write(2)) as the game runs to NAME.jsonl.part, so kill -9 loses at most
 //     the step in flight and memory does not grow with the horizon;
@@ -24,18 +24,9 @@
 #include <thread>
 #include <vector>
 
-namespace goat::server {
+#include "server/core/record.h"
 
-class Recorder {
- public:
-  virtual ~Recorder() = default;
-  // One step's record (no newline). Called on the game's context.
-  virtual void Step(const std::string& line) = 0;
-  // The game ended; `durable` is called (on any thread) once the record is safe on disk, or has
-  // failed to be (the failure is logged).
-  virtual void End(const std::string& reason, int steps, double score,
-                   std::function<void()> durable) = 0;
-};
+namespace goat::server {
 
 class ReplayStore {
  public:

@@ -238,7 +238,12 @@ void Session::Handle(const ClientMessage& m) {
       return;
     }
     case MsgType::kJoin: {
-      if (!MayStartGame(m)) return;
+      // A keyed seat (reserved by a server-side plan, e.g. a study round) is authorised by its
+      // key, free play or not; any other join is free play.
+      if (m.key.empty() ? !MayStartGame(m) : CurrentGame() != nullptr) {
+        if (!m.key.empty()) Error(ErrorCode::kNotAllowed, "this connection is already in a game; leave it first", m.id, false);
+        return;
+      }
       auto live = lobby_.Find(m.game_id);
       if (!live) {
         Error(ErrorCode::kNoSuchGame, "no game '" + m.game_id + "'", m.id, false);
@@ -255,8 +260,8 @@ void Session::Handle(const ClientMessage& m) {
       const bool detail = m.detail;
       const auto ref = m.id;
       const std::string pid = (bot ? "bot:" : "player:") + conn_id_;
-      lobby_.Run(live, [lb = &lobby_, conn, seat, detail, bot, ref, pid, member = membership_](Game& g) {
-        if (g.Join(conn, seat, detail, bot ? SeatKind::kBot : SeatKind::kHuman, pid) < 0) {
+      lobby_.Run(live, [lb = &lobby_, conn, seat, detail, bot, ref, pid, key = m.key, member = membership_](Game& g) {
+        if (g.Join(conn, seat, detail, bot ? SeatKind::kBot : SeatKind::kHuman, pid, key) < 0) {
           member->state = 2;  // the connection is free to create or join again
           conn->Send(std::make_shared<const std::string>(
                          ErrorJson({ErrorCode::kGameFull, "no open seat in this game", ref}, false)),
@@ -346,7 +351,7 @@ void Session::OnClosed() {
   auto conn = connection_.lock();
   const Viewer* self = conn.get();
   if (!self) return;
-  lobby_.Run(live, [self, conn](Game& g) { g.RemoveViewer(self, false); });
+  lobby_.Run(live, [lb = &lobby_, self, conn](Game& g) { g.RemoveViewer(self, false, lb->now()); });
 }
 
 }  // namespace goat::server

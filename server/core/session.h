@@ -18,6 +18,7 @@ class Connection : public Viewer {
  public:
   // Sends a close frame with `code` after the queued messages; further Sends are dropped.
   virtual void Close(uint16_t code, const std::string& reason) = 0;
+  void Superseded() override { Close(kCloseSuperseded, "another connection took this seat over"); }
 };
 
 class Session {

@@ -318,7 +318,35 @@ struct Server::Impl {
           return std::make_shared<AsioHost>(ioc, std::move(on_timer));
         },
         [] { return Clock::now(); }, &metrics);
+    AddBuiltInRoutes();
   }
+
+  std::string MetricsJson() const {
+    const Metrics& m = metrics;
+    auto& r = lobby->replays();
+    nlohmann::json j = {
+        {"games_live", m.games_live.load()},
+        {"games_started", m.games_started.load()},
+        {"games_finished", m.games_finished.load()},
+        {"connections", m.connections.load()},
+        {"ticks", m.ticks.load()},
+        {"tick_lateness_ms", {{"p50", m.tick_lateness.Quantile(0.5)}, {"p99", m.tick_lateness.Quantile(0.99)},
+                              {"max", m.tick_lateness.max_ms()}}},
+        {"agent_deadline_misses", m.agent_deadline_misses.load()},
+        {"dropped_inputs", m.dropped_inputs.load()},
+        {"protocol_errors", m.protocol_errors.load()},
+        {"refused", {{"connections", m.refused_connections.load()}, {"games", m.refused_games.load()},
+                     {"auth", m.refused_auth.load()}, {"rate_limited", m.rate_limited.load()},
+                     {"hello_timeouts", m.hello_timeouts.load()}, {"http_errors", m.http_errors.load()},
+                     {"accept_backoffs", m.accept_backoffs.load()}, {"budget_waits", m.budget_waits.load()},
+                     {"games_expired", m.games_expired.load()},
+                     {"store_waits", m.store_waits.load()}}},
+        {"replays", {{"written", r.written()}, {"failed", r.failed()}, {"bytes", r.bytes()},
+                     {"quota_hits", r.quota_hits()}}}};
+    return j.dump();
+  }
+  // The built-in routes: health, pages, lobby data, replays, admin metrics, static files.
+  void AddBuiltInRoutes();
 
   void DoAccept();
   // Takes a connection slot for `ip` (a plain HTTP or WebSocket connection alike); `per_ip`
@@ -364,6 +392,7 @@ struct Server::Impl {
   tcp::acceptor acceptor;
   std::vector<std::thread> threads;
   std::unique_ptr<Lobby> lobby;
+  RouteTable routes;
   int port = 0;
 
 
@@ -753,35 +782,38 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 
   // Streams a file from disk (never read whole into memory); `rel` must stay inside `root`
   // with every symlink resolved.
-  void File(const Request& req, const std::filesystem::path& root, const std::string& rel) {
+  void File(unsigned version, bool keep_alive, bool head, const std::filesystem::path& root,
+            const std::string& rel) {
     const std::string path = ContainedFile(root, rel);
-    if (path.empty()) return Reply(Simple(req, http::status::not_found, "not found\n"));
+    if (path.empty()) return Reply(Simple(version, keep_alive, http::status::not_found, "not found\n"));
     beast::error_code ec;
     http::file_body::value_type body;
     body.open(path.c_str(), beast::file_mode::scan, ec);
-    if (ec) return Reply(Simple(req, http::status::not_found, "not found\n"));
+    if (ec) return Reply(Simple(version, keep_alive, http::status::not_found, "not found\n"));
     const auto size = body.size();
+    if (head) {
+      Response h{http::status::ok, version};
+      SecurityHeaders(h);
+      h.set(http::field::content_type, MimeType(path));
+      h.keep_alive(keep_alive);
+      h.content_length(size);
+      return Reply(std::move(h), /*head=*/true);
+    }
     FileResponse res{std::piecewise_construct, std::make_tuple(std::move(body)),
-                     std::make_tuple(http::status::ok, req.version())};
+                     std::make_tuple(http::status::ok, version)};
     SecurityHeaders(res);
     res.set(http::field::content_type, MimeType(path));
     res.set(http::field::cache_control, "no-store");
-    res.keep_alive(req.keep_alive());
+    res.keep_alive(keep_alive);
     res.content_length(size);
-    if (req.method() == http::verb::head) {
-      Response head{http::status::ok, req.version()};
-      SecurityHeaders(head);
-      head.set(http::field::content_type, MimeType(path));
-      head.keep_alive(req.keep_alive());
-      head.content_length(size);
-      return Reply(std::move(head), /*head=*/true);
-    }
     Reply(std::move(res));
   }
 
-  // With free play off, replays and metrics are the admin's: the bearer token, else 401/404.
-  bool AdminOnly(const Request& req, bool always) {
-    if (!always && server_.config.free_play) return true;
+  // Admin routes: the bearer token, else 401 (404 when the server has no admin token, 429 after
+  // too many failures); `kAdminUnlessFreePlay` routes are public while free play is on.
+  bool Authorized(const Request& req, RouteAuth auth) {
+    if (auth == RouteAuth::kPublic || (auth == RouteAuth::kAdminUnlessFreePlay && server_.config.free_play))
+      return true;
     switch (server_.CheckAdmin(req[http::field::authorization], slot_->ip())) {
       case Server::Impl::Auth::kOk:
         return true;
@@ -801,71 +833,53 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     return false;
   }
 
+  // Dispatches through the server's route table (server/core/http.h).
   void Handle(const Request& req) {
     head_ = req.method() == http::verb::head;
-    if (req.method() != http::verb::get && req.method() != http::verb::head)
-      return Reply(Simple(req, http::status::method_not_allowed, "only GET and HEAD\n"));
-    std::string target(req.target());
-    if (auto q = target.find('?'); q != std::string::npos) target.resize(q);
-    namespace fs = std::filesystem;
-    const fs::path root = server_.static_dir;
-    if (target == "/healthz") return Reply(Simple(req, http::status::ok, "{\"status\":\"ok\"}\n", "application/json"));
-    if (target == "/" || target == "/index.html") return File(req, root, "index.html");
-    if (target == "/play") {
-      if (!server_.config.free_play) return Reply(Simple(req, http::status::not_found, "free play is off\n"));
-      return File(req, root, "play.html");
+    const auto method = req.method();
+    if (method != http::verb::get && method != http::verb::head && method != http::verb::post)
+      return Reply(Simple(req, http::status::method_not_allowed, "only GET, HEAD and POST\n"));
+    const std::string_view target(req.target());
+    const size_t q = target.find('?');
+    HttpRequest hr;
+    hr.method = std::string(req.method_string());
+    hr.path = std::string(target.substr(0, q));
+    if (q != std::string_view::npos) hr.query = std::string(target.substr(q + 1));
+    auto match = server_.routes.Find(hr.method, hr.path);
+    if (!match.route) {
+      if (match.path_known)
+        return Reply(Simple(req, http::status::method_not_allowed, "method not allowed here\n"));
+      return Reply(Simple(req, http::status::not_found, "not found\n"));
     }
-    if (target == "/replay") return File(req, root, "replay.html");
-    if (target == "/api/lobby")
-      return Reply(Simple(req, http::status::ok, server_.lobby->LobbyJson(), "application/json"));
-    if (target == "/api/replays") {
-      if (!AdminOnly(req, false)) return;
-      nlohmann::json list = server_.lobby->replays().Newest(200);
-      return Reply(Simple(req, http::status::ok, list.dump(), "application/json"));
-    }
-    if (StartsWith(target, "/replays/")) {
-      if (!AdminOnly(req, false)) return;
-      std::string name = target.substr(9);
-      if (!SafeRelativePath(name) || name.find('/') != std::string::npos)
-        return Reply(Simple(req, http::status::bad_request, "bad replay name\n"));
-      if (!server_.lobby->replays().Has(name)) return Reply(Simple(req, http::status::not_found, "not found\n"));
-      return File(req, server_.config.replays_dir, name);
-    }
-    if (target == "/api/admin/metrics") {
-      if (!AdminOnly(req, true)) return;
-      return Reply(Simple(req, http::status::ok, MetricsJson(), "application/json"));
-    }
-    if (StartsWith(target, "/static/")) {
-      std::string rel = target.substr(8);
-      if (!SafeRelativePath(rel)) return Reply(Simple(req, http::status::bad_request, "bad path\n"));
-      return File(req, root, rel);
-    }
-    Reply(Simple(req, http::status::not_found, "not found\n"));
+    if (!Authorized(req, match.route->auth)) return;
+    hr.params = std::move(match.params);
+    for (const auto& f : req) hr.headers[Lower(f.name_string())] = std::string(f.value());
+    hr.body = req.body();
+    hr.address = slot_->ip();
+    const unsigned version = req.version();
+    const bool keep_alive = req.keep_alive();
+    const bool head = head_;
+    auto self = shared_from_this();
+    match.route->handler(hr, [self, version, keep_alive, head](HttpResponse res) {
+      asio::post(self->stream_.get_executor(), [self, version, keep_alive, head, res = std::move(res)]() mutable {
+        self->Answer(version, keep_alive, head, std::move(res));
+      });
+    });
   }
 
-  std::string MetricsJson() const {
-    const Metrics& m = server_.metrics;
-    auto& r = server_.lobby->replays();
-    nlohmann::json j = {
-        {"games_live", m.games_live.load()},
-        {"games_started", m.games_started.load()},
-        {"games_finished", m.games_finished.load()},
-        {"connections", m.connections.load()},
-        {"ticks", m.ticks.load()},
-        {"tick_lateness_ms", {{"p50", m.tick_lateness.Quantile(0.5)}, {"p99", m.tick_lateness.Quantile(0.99)},
-                              {"max", m.tick_lateness.max_ms()}}},
-        {"agent_deadline_misses", m.agent_deadline_misses.load()},
-        {"dropped_inputs", m.dropped_inputs.load()},
-        {"protocol_errors", m.protocol_errors.load()},
-        {"refused", {{"connections", m.refused_connections.load()}, {"games", m.refused_games.load()},
-                     {"auth", m.refused_auth.load()}, {"rate_limited", m.rate_limited.load()},
-                     {"hello_timeouts", m.hello_timeouts.load()}, {"http_errors", m.http_errors.load()},
-                     {"accept_backoffs", m.accept_backoffs.load()}, {"budget_waits", m.budget_waits.load()},
-                     {"games_expired", m.games_expired.load()}}},
-        {"replays", {{"written", r.written()}, {"failed", r.failed()}, {"bytes", r.bytes()},
-                     {"quota_hits", r.quota_hits()}}}};
-    return j.dump();
+  void Answer(unsigned version, bool keep_alive, bool head, HttpResponse res) {
+    if (res.file) return File(version, keep_alive, head, res.file->first, res.file->second);
+    Response r = Simple(version, keep_alive, static_cast<http::status>(res.status), std::move(res.body),
+                        res.content_type.c_str());
+    for (const auto& [name, value] : res.headers) r.insert(name, value);
+    if (head) {
+      const auto n = r.body().size();
+      r.body().clear();
+      r.content_length(n);
+    }
+    Reply(std::move(r));
   }
+
 
   template <class Body>
   void Reply(http::response<Body> res, bool head = false) {
@@ -1040,6 +1054,36 @@ void Server::Impl::Shutdown() {
   threads.clear();
 }
 
+void Server::Impl::AddBuiltInRoutes() {
+  using R = HttpResponse;
+  routes.Get("/healthz", [](const HttpRequest&) { return R::Json(200, "{\"status\":\"ok\"}\n"); });
+  routes.Get("/", [this](const HttpRequest&) { return R::File(static_dir, "index.html"); });
+  routes.Get("/index.html", [this](const HttpRequest&) { return R::File(static_dir, "index.html"); });
+  routes.Get("/play", [this](const HttpRequest&) {
+    if (!config.free_play) return R::Text(404, "free play is off\n");
+    return R::File(static_dir, "play.html");
+  });
+  routes.Get("/replay", [this](const HttpRequest&) { return R::File(static_dir, "replay.html"); });
+  routes.Get("/api/lobby", [this](const HttpRequest&) { return R::Json(200, lobby->LobbyJson()); });
+  routes.Get("/api/replays", [this](const HttpRequest&) {
+    nlohmann::json list = lobby->replays().Newest(200);
+    return R::Json(200, list.dump());
+  }, RouteAuth::kAdminUnlessFreePlay);
+  routes.Get("/replays/*", [this](const HttpRequest& req) {
+    const std::string& name = req.params.at("*");
+    if (!SafeRelativePath(name) || name.find('/') != std::string::npos) return R::Text(400, "bad replay name\n");
+    if (!lobby->replays().Has(name)) return R::Text(404, "not found\n");
+    return R::File(config.replays_dir, name);
+  }, RouteAuth::kAdminUnlessFreePlay);
+  routes.Get("/api/admin/metrics", [this](const HttpRequest&) { return R::Json(200, MetricsJson()); },
+             RouteAuth::kAdmin);
+  routes.Get("/static/*", [this](const HttpRequest& req) {
+    const std::string& rel = req.params.at("*");
+    if (!SafeRelativePath(rel)) return R::Text(400, "bad path\n");
+    return R::File(static_dir, rel);
+  });
+}
+
 Server::Server(ServerConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {}
 
 Server::~Server() {
@@ -1128,6 +1172,7 @@ void Server::Wait(bool handle_signals) {
 int Server::port() const { return impl_->port; }
 Metrics& Server::metrics() { return impl_->metrics; }
 Lobby& Server::lobby() { return *impl_->lobby; }
+RouteTable& Server::routes() { return impl_->routes; }
 const ServerConfig& Server::config() const { return impl_->config; }
 
 }  // namespace goat::server

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "server/core/config.h"
+#include "server/core/http.h"
 #include "server/core/metrics.h"
 
 namespace goat::server {
@@ -33,6 +34,8 @@ class Server {
   int port() const;
   Metrics& metrics();
   Lobby& lobby();
+  // The HTTP routes; add more before Start() (e.g. a study's). Earlier routes win.
+  RouteTable& routes();
   const ServerConfig& config() const;
 
  struct Impl;  // public so the connection classes of server.cc can name it

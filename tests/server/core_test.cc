@@ -54,7 +54,7 @@ class ManualAgent : public SeatAgent {
 // Keeps a game's step records in memory (the test's view of what a ReplayStore writes).
 class MemoryRecorder : public Recorder {
  public:
-  void Step(const std::string& line) override { lines.push_back(line); }
+  void Step(const StepRecord& step) override { lines.push_back(StepRecordJson(step)); }
   void End(const std::string& r, int, double, std::function<void()> durable) override {
     reason = r;
     durable();

@@ -31,6 +31,7 @@ namespace goat::server {
 namespace {
 
 namespace fs = std::filesystem;
+namespace ov = goat::overcooked;
 using nlohmann::json;
 using std::chrono::milliseconds;
 
@@ -286,13 +287,21 @@ TEST(Hardening, RecordingStopsAtTheQuotaAndTheReplaySaysSo) {
   const std::string dir = TempDir("quota");
   std::stringstream logged;
   log::Configure("info", "json", &logged);
+  const ov::Layout layout = ov::Layout::Load("cramped_room");
+  StepRecord step;
+  step.layout = &layout;
+  step.state = layout.start_state();
+  step.trial_id = "gq";
+  step.player_ids = {"a", "b"};
+  step.is_human = {true, false};
+  const size_t line_bytes = StepRecordJson(step).size() + 1;
   {
-    ReplayStore store(dir, 5000);
+    // Room for exactly five steps: the sixth does not fit, and the store is full.
+    ReplayStore store(dir, line_bytes * 5);
     store.Recover();
     auto rec = store.Open("20261218T000000Z_cramped_room_gq.jsonl");
     ASSERT_TRUE(rec);
-    const std::string line(999, 'x');
-    for (int i = 0; i < 20; ++i) rec->Step(line);
+    for (int i = 0; i < 20; ++i) rec->Step(step);
     bool durable = false;
     rec->End("horizon", 20, 0, [&] { durable = true; });
     store.Flush();
@@ -302,7 +311,7 @@ TEST(Hardening, RecordingStopsAtTheQuotaAndTheReplaySaysSo) {
   }
   log::Configure("info", "text");
   auto lines = Lines(fs::path(dir) / "20261218T000000Z_cramped_room_gq.jsonl");
-  ASSERT_EQ(lines.size(), 6u);  // 5 steps of 1000 bytes fit, then the end line
+  ASSERT_EQ(lines.size(), 6u);  // 5 steps fit, then the end line
   EXPECT_TRUE(json::parse(lines.back())["game_over"]["truncated"].get<bool>());
   EXPECT_NE(logged.str().find("replay_quota_reached"), std::string::npos);
 }
