@@ -26,6 +26,7 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
+Runner RegisterStudy(CLI::App& app);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
 Runner RegisterVae(CLI::App& app);

@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterEval);
   add(goat::cli::RegisterAgents);
   add(goat::cli::RegisterServe);
+  add(goat::cli::RegisterStudy);
   add(goat::cli::RegisterRender);
   add(goat::cli::RegisterTrain);
   add(goat::cli::RegisterVae);

@@ -104,3 +104,7 @@ add_test(NAME long_learning_checks
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/long/learning_test.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(long_learning_checks PROPERTIES TIMEOUT 14400 SKIP_RETURN_CODE 77 LABELS long)
+goat_add_test(study_tests
+  SOURCES study/assignment_test.cc study/store_test.cc
+  DEPS goat_server_study goat_server_store nlohmann_json::nlohmann_json
+  LABELS unit)
