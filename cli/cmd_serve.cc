@@ -5,7 +5,10 @@
 #include "cli/commands.h"
 #include "server/core/config.h"
 #include "server/core/log.h"
+#include "server/core/limits.h"
 #include "server/net/server.h"
+#include "server/store/store.h"
+#include "server/study/service.h"
 
 namespace goat::cli {
 
@@ -19,6 +22,9 @@ struct ServeArgs {
   int threads = -1;
   std::string log_level;
   std::string log_format;
+  std::vector<std::string> studies;
+  std::string db;
+  bool secure_cookies = false;
 };
 }  // namespace
 
@@ -39,6 +45,12 @@ Runner RegisterServe(CLI::App& app) {
       ->check(CLI::IsMember({"debug", "info", "warn", "error", "off"}));
   sub->add_option("--log-format", args->log_format, "text (default) or json: one JSON object per line")
       ->check(CLI::IsMember({"text", "json"}));
+  sub->add_option("--study", args->studies,
+                  "run a study (studies/NAME.json; repeatable): participants enter at /study/ID; free play "
+                  "and bots are off unless the config turns them on")
+      ->check(CLI::ExistingFile);
+  sub->add_option("--db", args->db, "the study database (default data/goat.db; config key db_path)");
+  sub->add_flag("--secure-cookies", args->secure_cookies, "mark the participant cookie Secure (behind TLS)");
   return [args] {
     server::ServerConfig c = args->config.empty() ? server::DefaultServerConfig()
                                                   : server::LoadServerConfig(args->config);
@@ -50,8 +62,35 @@ Runner RegisterServe(CLI::App& app) {
     if (!args->log_level.empty()) c.log_level = args->log_level;
     if (!args->log_format.empty()) c.log_format = args->log_format;
     server::log::Configure(c.log_level, c.log_format);
+    std::vector<server::study::StudyConfig> studies;
+    for (const auto& f : args->studies) studies.push_back(server::study::LoadStudyConfig(f));
+    auto given = [&](const char* key) {
+      return std::find(c.keys_set.begin(), c.keys_set.end(), key) != c.keys_set.end();
+    };
+    bool admin_made = false;
+    if (!studies.empty()) {
+      // A study deployment: no free play and no bots unless the config asks for them (§5.5).
+      if (!given("free_play")) c.free_play = false;
+      if (!given("bots")) c.bots = false;
+      if (!args->db.empty()) c.db_path = args->db;
+      if (c.admin_token.empty()) {
+        c.admin_token = server::RandomHex128();
+        admin_made = true;
+      }
+    }
     const std::string token_file = server::EnsureBotToken(c);
+    std::unique_ptr<server::store::Store> db;
+    if (!studies.empty()) db = std::make_unique<server::store::Store>(c.db_path);
     server::Server s(c);
+    std::unique_ptr<server::study::StudyService> service;
+    if (db) {
+      server::study::ServiceOptions so;
+      so.secure_cookies = args->secure_cookies;
+      so.allowed_origins = c.allowed_origins;
+      service = std::make_unique<server::study::StudyService>(std::move(studies), *db, s.lobby(), so);
+      service->Recover();
+      service->AddRoutes(s.routes());
+    }
     int port = s.Start();
     std::fprintf(stderr,
                  "goat serve: listening on http://%s:%d/ (WebSocket ws://%s:%d/ws); static files "
@@ -59,10 +98,19 @@ Runner RegisterServe(CLI::App& app) {
                  c.host.c_str(), port, c.host.c_str(), port,
                  server::FindStaticDir(c.static_dir).c_str(), c.replays_dir.c_str(),
                  c.layouts.size(), c.agents.size());
+    if (service) {
+      for (const auto& st : service->studies())
+        std::fprintf(stderr, "goat serve: study '%s' at http://%s:%d/study/%s (database %s)\n", st.id.c_str(),
+                     c.host.c_str(), port, st.id.c_str(), c.db_path.c_str());
+      if (admin_made)
+        std::fprintf(stderr, "goat serve: admin token (this run only; set $GOAT_ADMIN_TOKEN to keep one): %s\n",
+                     c.admin_token.c_str());
+    }
     if (!token_file.empty())
       std::fprintf(stderr, "goat serve: bots authenticate with the token in %s (goat agents play reads it)\n",
                    token_file.c_str());
     s.Wait(/*handle_signals=*/true);
+    if (db) db->Flush();  // every ended round's records committed before the service goes
     std::fprintf(stderr, "goat serve: stopped (%llu games played)\n",
                  static_cast<unsigned long long>(s.metrics().games_finished.load()));
     return 0;

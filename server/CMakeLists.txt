@@ -49,6 +49,7 @@ goat_add_library(goat_server_study
   SOURCES
     study/config.cc
     study/assignment.cc
+    study/service.cc
   DEPS goat_server_core goat_server_store goat_agents nlohmann_json::nlohmann_json)
 find_package(SQLite3 REQUIRED)  # Debian libsqlite3-dev
 goat_add_library(goat_server_store
@@ -56,3 +57,8 @@ goat_add_library(goat_server_store
     store/sqlite.cc
     store/store.cc
   DEPS goat_server_core SQLite::SQLite3 Threads::Threads)
+# A simulated participant (HTTP + WebSocket client) for the study tests and benchmark.
+goat_add_library(goat_study_client
+  SOURCES
+    study/client.cc
+  DEPS goat_server_study goat_server_net nlohmann_json::nlohmann_json)

@@ -108,3 +108,8 @@ goat_add_test(study_tests
   SOURCES study/assignment_test.cc study/store_test.cc
   DEPS goat_server_study goat_server_store nlohmann_json::nlohmann_json
   LABELS unit)
+goat_add_test(study_flow_tests
+  SOURCES study/flow_test.cc
+  DEPS goat_study_client goat_server_net nlohmann_json::nlohmann_json
+  LABELS "unit;net")
+target_compile_options(study_flow_tests PRIVATE -Wno-null-dereference)

@@ -112,6 +112,7 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
   if (!j.is_object()) throw InputError(source + ": the config must be a JSON object");
   ServerConfig c = DefaultServerConfig();
   for (const auto& [k, v] : j.items()) {
+    c.keys_set.push_back(k);
     if (k == "host") {
       c.host = Str(v, source, k);
     } else if (k == "port") {
@@ -192,6 +193,8 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.threads = Int(v, source, k, 0, 256);
     } else if (k == "record_free_play") {
       c.record_free_play = Bool(v, source, k);
+    } else if (k == "db_path") {
+      c.db_path = Str(v, source, k);
     } else if (k == "replays_dir") {
       c.replays_dir = Str(v, source, k);
     } else if (k == "static_dir") {

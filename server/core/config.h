@@ -57,6 +57,8 @@ struct ServerConfig {
   bool record_bot_games = false;  // games created by bots
   int64_t replays_quota_mb = 1024;  // recording stops (logged) once the replay folder holds this
   std::string replays_dir = "data/replays";
+  std::string db_path = "data/goat.db";  // the study database (SQLite, WAL)
+  std::vector<std::string> keys_set;     // the keys the config file gave (the rest are defaults)
   std::string log_level = "info";   // debug | info | warn | error | off
   std::string log_format = "text";  // text | json (one JSON object per line)
   std::string static_dir;  // default: the source tree's web_static/

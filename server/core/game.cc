@@ -596,6 +596,14 @@ void Game::End(const std::string& reason) {
   Finish(reason, nullptr);
 }
 
+void Game::OnClientEvent(const Viewer* viewer, const std::string& kind, const std::string& detail_json) {
+  const ViewerEntry* v = FindViewer(viewer);
+  if (!v || v->seats.empty() || !config_.recorder || phase_ == Phase::kOver) return;
+  config_.recorder->Event("client_" + kind, "{\"t\":" + std::to_string(state_.timestep) + ",\"seat\":" +
+                                                std::to_string(v->seats.front()) +
+                                                (detail_json.empty() ? "" : ",\"detail\":" + detail_json) + "}");
+}
+
 void Game::Pause(TimePoint now) {
   if (paused_ || phase_ != Phase::kRunning) return;
   paused_ = true;
@@ -605,6 +613,7 @@ void Game::Pause(TimePoint now) {
   grace_until_.reset();
   store_wait_.reset();
   log::Info("game_paused", {{"game", config_.id}, {"t", state_.timestep}, {"grace_ms", config_.pause_grace_ms}});
+  if (config_.recorder) config_.recorder->Event("pause", "{\"t\":" + std::to_string(state_.timestep) + ",\"reason\":\"disconnect\"}");
   const std::string msg = "{\"type\":\"paused\",\"game_id\":" + JsonString(config_.id) +
                           ",\"reason\":\"partner_disconnected\",\"grace_ms\":" +
                           std::to_string(config_.pause_grace_ms) + "}";
@@ -621,6 +630,9 @@ void Game::Resume(TimePoint now) {
   resume_at_ = now + countdown;
   next_tick_ = resume_at_ + std::chrono::milliseconds(config_.lockstep ? config_.lockstep_timeout_ms : config_.tick_ms);
   log::Info("game_resumed", {{"game", config_.id}, {"t", state_.timestep}, {"paused_ms", std::round(Ms(now - pause_started_))}});
+  if (config_.recorder)
+    config_.recorder->Event("resume", "{\"t\":" + std::to_string(state_.timestep) + ",\"paused_ms\":" +
+                                          std::to_string(static_cast<int64_t>(Ms(now - pause_started_))) + "}");
   for (auto& v : viewers_)
     v.viewer->Send(std::make_shared<const std::string>(GameStartJson(v.seats, /*resumed=*/true)), true);
   BeginAgents();

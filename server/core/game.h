@@ -126,6 +126,9 @@ class Game {
   // Input from the connection `viewer` (queue rules §1.3, lockstep rules §1.2).
   ActionOutcome OnAction(const Viewer* viewer, int action, bool repeat, std::optional<int64_t> t,
                          TimePoint now);
+  // A client_event from a player's connection (focus, blur, hidden, visible): handed to the
+  // recorder with the timestep.
+  void OnClientEvent(const Viewer* viewer, const std::string& kind, const std::string& detail_json);
   // When the caller must call OnWake next; nullopt while nothing is scheduled.
   std::optional<TimePoint> NextWake() const;
   // Does whatever is due at `now` (a tick, an agent grace expiry, a lockstep time-out).

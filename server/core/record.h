@@ -64,6 +64,12 @@ class Recorder {
   // while this is false (it waits, counted as lateness): a recorder that commits on its own
   // thread (the study database) makes each step durable before the participant sees the next.
   virtual bool Durable() const { return true; }
+  // Something happened in the game besides a step (pause, resume, a client's focus loss), as a
+  // JSON object; recorders that keep events store it. Called on the game's context.
+  virtual void Event(const std::string& kind, const std::string& detail_json) {
+    (void)kind;
+    (void)detail_json;
+  }
   // The game ended; `durable` is called (on any thread) once the record is safe on disk, or has
   // failed to be (the failure is logged).
   virtual void End(const std::string& reason, int steps, double score,

@@ -337,8 +337,16 @@ void Session::Handle(const ClientMessage& m) {
       lobby_.Run(live, [lb = &lobby_, conn](Game& g) { g.AddSpectator(conn); });
       return;
     }
-    case MsgType::kClientEvent:
-      return;  // recorded with study trials; free play keeps nothing
+    case MsgType::kClientEvent: {
+      // Handed to the game's recorder (a study trial keeps them; replays do not).
+      auto live = CurrentGame();
+      if (!live) return;
+      Connection* self = conn.get();
+      lobby_.Run(live, [self, conn, kind = m.event_kind, detail = m.event_detail](Game& g) {
+        g.OnClientEvent(self, kind, detail);
+      });
+      return;
+    }
   }
 }
 

@@ -266,8 +266,8 @@ namespace {
 
 class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_this<TrialRecorderImpl> {
  public:
-  TrialRecorderImpl(Store& store, std::string trial, Store::Finish finish)
-      : store_(store), trial_(std::move(trial)), finish_(std::move(finish)) {}
+  TrialRecorderImpl(Store& store, std::string trial, std::string participant, Store::Finish finish)
+      : store_(store), trial_(std::move(trial)), participant_(std::move(participant)), finish_(std::move(finish)) {}
 
   void Step(const StepRecord& step) override {
     if (terrain_.empty()) terrain_ = TerrainJson(*step.layout);
@@ -277,7 +277,8 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
     const int t = step.t;
     store_.Write(
         [trial = trial_, t, json = std::move(json)](Db& db) {
-          Stmt s(db, "INSERT INTO steps(trial_id, t, record) VALUES(?, ?, ?)");
+          // A trial deleted meanwhile (a withdrawal asking for deletion) takes no more steps.
+          Stmt s(db, "INSERT INTO steps(trial_id, t, record) SELECT ?1, ?2, ?3 WHERE EXISTS (SELECT 1 FROM trials WHERE id = ?1)");
           s.Bind(1, trial).Bind(2, t).Bind(3, json).Run();
           Stmt u(db, "UPDATE trials SET steps = ? WHERE id = ?");
           u.Bind(1, t + 1).Bind(2, trial).Run();
@@ -294,6 +295,13 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
 
   bool Durable() const override { return settled_.load(std::memory_order_acquire) >= queued_; }
 
+  void Event(const std::string& kind, const std::string& detail) override {
+    store_.Write([trial = trial_, participant = participant_, kind, detail, at = IsoNow()](Db& db) {
+      Stmt e(db, "INSERT INTO events(participant_id, trial_id, kind, detail, at) VALUES(?, ?, ?, ?, ?)");
+      e.Bind(1, participant).Bind(2, trial).Bind(3, kind).Bind(4, detail).Bind(5, at).Run();
+    });
+  }
+
   void End(const std::string& reason, int steps, double score, std::function<void()> durable) override {
     auto self = shared_from_this();
     store_.Write([self, reason, steps, score](Db& db) { self->finish_(db, reason, steps, score); },
@@ -306,7 +314,7 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
 
  private:
   Store& store_;
-  std::string trial_;
+  std::string trial_, participant_;
   Store::Finish finish_;
   std::string terrain_;
   uint64_t queued_ = 0;  // the game's context only
@@ -315,8 +323,9 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
 
 }  // namespace
 
-std::shared_ptr<Recorder> Store::TrialRecorder(const std::string& trial_id, Finish finish) {
-  return std::make_shared<TrialRecorderImpl>(*this, trial_id, std::move(finish));
+std::shared_ptr<Recorder> Store::TrialRecorder(const std::string& trial_id, const std::string& participant_id,
+                                               Finish finish) {
+  return std::make_shared<TrialRecorderImpl>(*this, trial_id, participant_id, std::move(finish));
 }
 
 }  // namespace goat::server::store

@@ -52,7 +52,9 @@ class Store {
   // A recorder writing one trial's steps into `steps` (the trial's row must exist). `finish`
   // runs in the transaction of the trial's end (after its last step): it sets the status.
   using Finish = std::function<void(Db&, const std::string& reason, int steps, double score)>;
-  std::shared_ptr<Recorder> TrialRecorder(const std::string& trial_id, Finish finish);
+  // Events of the game (pauses, focus loss) go to `events` under the participant.
+  std::shared_ptr<Recorder> TrialRecorder(const std::string& trial_id, const std::string& participant_id,
+                                          Finish finish);
 
   const std::string& path() const { return path_; }
   size_t queue_depth() const;

@@ -62,7 +62,7 @@ TEST(StudyStore, StepsBecomeDurableAndTheLastOneCommitsWithTheTrialsStatus) {
   {
     Store s(path);
     AddTrial(s, "tr");
-    auto rec = s.TrialRecorder("tr", [](Db& db, const std::string& reason, int steps, double score) {
+    auto rec = s.TrialRecorder("tr", "p1", [](Db& db, const std::string& reason, int steps, double score) {
       Stmt u(db, "UPDATE trials SET status = ?, steps = ?, score = ? WHERE id = 'tr'");
       u.Bind(1, reason == "horizon" ? "complete" : "interrupted").Bind(2, steps).Bind(3, score).Run();
     });
@@ -116,7 +116,7 @@ TEST(StudyStore, KillNineLosesNoDurableStep) {
       close(fds[0]);
       const ov::Layout L = ov::Layout::Load("cramped_room");
       Store s(path);
-      auto rec = s.TrialRecorder("tr", [](Db&, const std::string&, int, double) {});
+      auto rec = s.TrialRecorder("tr", "p1", [](Db&, const std::string&, int, double) {});
       for (int t = 0;; ++t) {
         rec->Step(Record(L, t, 1000000));
         while (!rec->Durable()) std::this_thread::sleep_for(std::chrono::microseconds(100));

@@ -1,0 +1,88 @@
+// A study deployment (spec server-and-study §2.6, §4, §5): the participant's routes on the
+// server's route table, the stage machine (consent → background → instructions → quiz →
+// practice → rounds → final → completion; withdrawal from anywhere), assignment at the first
+// main round in the same transaction that stores the plan, and each round as a lobby game from a
+// server-side plan (a keyed human seat, masked, paused on a dropped connection) recorded into
+// the study database. server/core and server/net know nothing of this.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "server/core/http.h"
+#include "server/core/lobby.h"
+#include "server/store/store.h"
+#include "server/study/config.h"
+
+namespace goat::server::study {
+
+struct ServiceOptions {
+  bool secure_cookies = false;  // behind TLS: the participant cookie is Secure
+  // Origins allowed to POST (the Origin header); empty: the request's own Host.
+  std::vector<std::string> allowed_origins;
+  int64_t active_window_ms = 10 * 60 * 1000;  // balance counts participants active this recently
+};
+
+class StudyService {
+ public:
+  StudyService(std::vector<StudyConfig> studies, store::Store& store, Lobby& lobby, ServiceOptions options = {});
+  ~StudyService();
+  // Marks trials still running (the server died) as interrupted and applies each study's
+  // interruption policy to their participants. Call once before serving.
+  void Recover();
+  void AddRoutes(RouteTable& routes);
+  const std::vector<StudyConfig>& studies() const { return studies_; }
+  // Admin: progress of every study (participants by status and stage, trials) as JSON.
+  nlohmann::json Progress();
+
+  // The routes' work, public for tests without sockets.
+  HttpResponse Enter(const HttpRequest& req);
+  HttpResponse Participant(const HttpRequest& req);
+  HttpResponse Consent(const HttpRequest& req);
+  HttpResponse Answers(const HttpRequest& req);
+  HttpResponse Round(const HttpRequest& req);
+  HttpResponse Withdraw(const HttpRequest& req);
+  HttpResponse Completion(const HttpRequest& req);
+
+ private:
+  struct Row;  // a participant as stored
+  struct LiveRound {
+    std::string game_id, key, trial_id;
+    std::weak_ptr<LiveGame> live;
+  };
+  const StudyConfig* Study(const std::string& id) const;
+  // The participant of the request's cookie, or an error response.
+  std::optional<Row> Authenticate(const HttpRequest& req, HttpResponse* error, bool state_changing);
+  nlohmann::json StageJson(const Row& p, const StudyConfig& c);
+  // The stage after `stage` (round k → post_round k / round k+1 / final / done).
+  static std::pair<std::string, int> Next(const StudyConfig& c, const std::string& stage, int round);
+  // In the writer's transaction: moves the participant to (stage, round) and logs the change.
+  static void SetStage(store::Db& db, const std::string& participant, const std::string& stage, int round,
+                       int attempt);
+  // In the writer's transaction: the plan (assignment made now if there is none yet).
+  bool EnsurePlan(store::Db& db, const StudyConfig& c, const std::string& participant);
+  // Writer transaction at a trial's end: its status and the participant's next stage.
+  void FinishTrial(store::Db& db, const StudyConfig& c, const std::string& participant, const std::string& trial,
+                   const std::string& kind, int round, int attempt, const std::string& reason, int steps,
+                   double score);
+  // The interruption policy for a participant whose round `round` (attempt `attempt`) stopped.
+  void Interrupted(store::Db& db, const StudyConfig& c, const std::string& participant, int round,
+                          int attempt);
+  bool OriginOk(const HttpRequest& req) const;
+
+  std::vector<StudyConfig> studies_;
+  store::Store& store_;
+  Lobby& lobby_;
+  ServiceOptions options_;
+  std::mutex mu_;
+  std::map<std::string, LiveRound> live_;  // participant → the round being played
+  std::set<std::string> starting_;         // participants whose round is being set up
+};
+
+}  // namespace goat::server::study
