@@ -1,5 +1,7 @@
 // goat study validate|simulate-assignment|export|report: human-study files and data.
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -9,6 +11,8 @@
 #include "server/core/config.h"
 #include "server/study/assignment.h"
 #include "server/study/config.h"
+#include "server/store/export.h"
+#include "server/store/sqlite.h"
 
 namespace goat::cli {
 
@@ -54,6 +58,45 @@ int Simulate(const std::string& file, int participants, double dropout, uint64_t
   return 0;
 }
 
+struct ExportArgs {
+  std::string db = "data/goat.db";
+  std::string study;
+  std::string format = "all";
+  std::string out;
+  bool strict = false, prolific = false, test = false, incomplete = false;
+};
+
+int Export(const ExportArgs& a) {
+  namespace store = goat::server::store;
+  if (!std::filesystem::exists(a.db)) throw InputError("no database at " + a.db);
+  store::Db db(a.db, /*read_only=*/true);
+  store::ExportOptions o;
+  o.study = a.study;
+  o.out_dir = a.out.empty() ? "studies/" + a.study + "/export" : a.out;
+  o.csv = a.format != "jsonl";
+  o.jsonl = a.format != "csv";
+  o.strict_schema = a.strict;
+  o.include_prolific_ids = a.prolific;
+  o.include_test = a.test;
+  o.include_incomplete = a.incomplete;
+  auto summary = store::ExportStudy(db, o);
+  // balance.json: the plans of completed and active participants (as the assignment counts them).
+  st::BalanceCounts counts;
+  {
+    store::Stmt q(db, "SELECT plan FROM participants WHERE study_id = ? AND plan IS NOT NULL AND is_test = 0 AND "
+                      "status IN ('completed', 'active')");
+    q.Bind(1, a.study);
+    while (q.Step()) counts.Add(st::Plan::FromJson(json::parse(q.Text(0))));
+  }
+  const std::string balance = o.out_dir + "/balance.json";
+  std::ofstream(balance) << counts.ToJson().dump(2) << "\n";
+  summary.files.push_back(balance);
+  if (summary.trials == 0) std::fprintf(stderr, "goat study export: study '%s' has no exportable trials in %s\n", a.study.c_str(), a.db.c_str());
+  std::printf("%s\n", json{{"study", a.study}, {"participants", summary.participants}, {"trials", summary.trials},
+                           {"steps", summary.steps}, {"files", summary.files}}.dump(2).c_str());
+  return 0;
+}
+
 }  // namespace
 
 Runner RegisterStudy(CLI::App& app) {
@@ -64,7 +107,7 @@ Runner RegisterStudy(CLI::App& app) {
     uint64_t seed = 1;
   };
   auto a = std::make_shared<Args>();
-  CLI::App* sub = app.add_subcommand("study", "Human-study files and data (validate, simulate-assignment)");
+  CLI::App* sub = app.add_subcommand("study", "Human-study files and data (validate, simulate-assignment, export)");
   sub->require_subcommand(1);
   CLI::App* validate = sub->add_subcommand(
       "validate", "Check a study file: strict keys, every agent buildable, checkpoints on their layout and dynamics");
@@ -75,7 +118,20 @@ Runner RegisterStudy(CLI::App& app) {
   sim->add_option("--participants", a->participants, "participants who complete")->check(CLI::Range(1, 100000));
   sim->add_option("--dropout", a->dropout, "probability that an arrival drops out (its slot is released)");
   sim->add_option("--seed", a->seed, "seed of the drop-outs");
-  return [a, validate, sim] {
+  auto e = std::make_shared<ExportArgs>();
+  CLI::App* exp = sub->add_subcommand(
+      "export", "Write a study's data: steps.csv (overcooked_ai human-data columns), trials.jsonl (re-importable "
+                "by goat import-human-data), trials.csv, participants.csv, answers.csv, balance.json");
+  exp->add_option("--db", e->db, "the study database (default data/goat.db)");
+  exp->add_option("--study", e->study, "study id")->required();
+  exp->add_option("--format", e->format, "csv, jsonl or all (default)")->check(CLI::IsMember({"csv", "jsonl", "all"}));
+  exp->add_option("--out", e->out, "output folder (default studies/ID/export)");
+  exp->add_flag("--strict-schema", e->strict, "steps.csv with only the 14 standard columns");
+  exp->add_flag("--include-prolific-ids", e->prolific, "also write bonus.csv (Prolific id, total score)");
+  exp->add_flag("--include-test", e->test, "keep test participants");
+  exp->add_flag("--include-incomplete", e->incomplete, "keep interrupted trials");
+  return [a, e, validate, sim, exp] {
+    if (exp->parsed()) return Export(*e);
     if (validate->parsed()) return Validate(a->file);
     if (sim->parsed()) return Simulate(a->file, a->participants, a->dropout, a->seed);
     return 2;

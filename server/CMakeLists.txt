@@ -56,7 +56,8 @@ goat_add_library(goat_server_store
   SOURCES
     store/sqlite.cc
     store/store.cc
-  DEPS goat_server_core SQLite::SQLite3 Threads::Threads)
+    store/export.cc
+  DEPS goat_server_core SQLite::SQLite3 nlohmann_json::nlohmann_json Threads::Threads)
 # A simulated participant (HTTP + WebSocket client) for the study tests and benchmark.
 goat_add_library(goat_study_client
   SOURCES

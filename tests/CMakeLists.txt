@@ -110,6 +110,6 @@ goat_add_test(study_tests
   LABELS unit)
 goat_add_test(study_flow_tests
   SOURCES study/flow_test.cc
-  DEPS goat_study_client goat_server_net nlohmann_json::nlohmann_json
+  DEPS goat_study_client goat_server_net goat_training nlohmann_json::nlohmann_json
   LABELS "unit;net")
 target_compile_options(study_flow_tests PRIVATE -Wno-null-dereference)

@@ -494,13 +494,15 @@ json StudyService::StageJson(const Row& p, const StudyConfig& c) {
     j["consent"] = c.consent;
   } else if (p.stage == "background") {
     j["questions"] = QuestionsJson(c.background_questions);
-  } else if (p.stage == "instructions") {
+  } else if (p.stage == "instructions" || p.stage == "quiz") {
+    // The quiz keeps the instructions at hand: a wrong answer shows its page again.
     json pages = json::array();
     for (const auto& page : c.instructions)
       pages.push_back({{"title", page.title}, {"text", page.text},
                        {"image", page.image.empty() ? "" : "/static/instructions/" + page.image}});
     j["pages"] = pages;
-  } else if (p.stage == "quiz") {
+  }
+  if (p.stage == "quiz") {
     j["questions"] = QuestionsJson(c.quiz);
     j["quiz_attempt"] = p.quiz_attempts + 1;
     j["quiz_attempts"] = c.quiz_attempts;

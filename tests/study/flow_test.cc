@@ -19,7 +19,9 @@
 #include "server/net/server.h"
 #include "server/store/store.h"
 #include "server/study/client.h"
+#include "server/store/export.h"
 #include "server/study/service.h"
+#include "training/human_data.h"
 
 namespace goat::server::study {
 namespace {
@@ -128,6 +130,36 @@ TEST(StudyFlow, ThreeParticipantsCompleteAndEveryStepIsRecordedAndMasked) {
     for (const auto& payload : p->received())
       for (const char* secret : {"greedy", "\"stay\"", "alpha", "beta", "ai:", "checkpoint", "seed"})
         EXPECT_EQ(payload.find(secret), std::string::npos) << secret << " in " << payload.substr(0, 300);
+  // The export holds every step; trials.jsonl and steps.csv import back with the human-data
+  // reader, and every recorded step replays on the engine.
+  const std::string out = d.dir + "/export";
+  auto summary = d.store->Read([&](store::Db& db) {
+    store::ExportOptions o;
+    o.study = "flow";
+    o.out_dir = out;
+    return store::ExportStudy(db, o);
+  });
+  EXPECT_EQ(summary.steps, 150);
+  EXPECT_EQ(summary.trials, 9);
+  EXPECT_EQ(summary.participants, 3);
+  for (const char* f : {"/trials.jsonl", "/steps.csv"}) {
+    auto trials = training::ReadHumanData(out + f, {});
+    ASSERT_EQ(trials.size(), 9u) << f;
+    size_t steps = 0;
+    for (const auto& t : trials) {
+      steps += t.states.size();
+      EXPECT_TRUE(t.mismatch_steps.empty()) << f << " " << t.trial_id;
+    }
+    EXPECT_EQ(steps, 150u) << f;
+  }
+  {
+    std::ifstream in(out + "/steps.csv");
+    std::string header;
+    std::getline(in, header);
+    EXPECT_EQ(header.rfind("state,joint_action,reward,score,time_left,time_elapsed,cur_gameloop,layout,layout_name,"
+                           "trial_id,player_0_id,player_1_id,player_0_is_human,player_1_is_human,", 0), 0u);
+    EXPECT_NE(header.find("button_presses_per_timstep"), std::string::npos);
+  }
   // The admin sees progress with the token, nobody without.
   auto none = HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies");
   EXPECT_EQ(none.status, 401);
