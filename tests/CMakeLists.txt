@@ -113,3 +113,8 @@ goat_add_test(study_flow_tests
   DEPS goat_study_client goat_server_net goat_training nlohmann_json::nlohmann_json
   LABELS "unit;net")
 target_compile_options(study_flow_tests PRIVATE -Wno-null-dereference)
+# A study in the browser: three participants complete it; the export holds all their steps.
+add_test(NAME e2e_browser_study
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/run_e2e_study.sh $<TARGET_FILE:goat_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/e2e_study)
+set_tests_properties(e2e_browser_study PROPERTIES TIMEOUT 300 LABELS "e2e" RUN_SERIAL TRUE)

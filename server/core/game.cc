@@ -201,7 +201,13 @@ std::string Game::GameStartJson(const std::vector<int>& you, bool resumed) const
   static const char* kColors[] = {"blue", "green", "orange", "purple", "red"};
   for (size_t i = 0; i < seats_.size(); ++i) {
     out += i ? ",\"" : "\"";
-    out += kColors[i % 5];
+    // Masked (a study): the AI partner wears green and the participant blue in every round,
+    // whichever seat each has (spec §4.5).
+    if (config_.masked) {
+      out += seats_[i].kind == SeatKind::kAgent ? "green" : "blue";
+    } else {
+      out += kColors[i % 5];
+    }
     out += '"';
   }
   out += "],\"seats\":[";

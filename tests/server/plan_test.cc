@@ -127,6 +127,7 @@ TEST(ServerPlan, AKeyedSeatTakesOnlyItsKeyAndKeepsThePlannedPlayerId) {
   EXPECT_FALSE(start[0]["seats"][1].contains("agent"));
   EXPECT_FALSE(start[0].contains("seed"));
   EXPECT_EQ(start[0].dump().find("stay"), std::string::npos);
+  EXPECT_EQ(start[0]["colors"], json::parse(R"(["blue","green"])"));
 }
 
 TEST(ServerPlan, TheGameWaitsForTheRecorderBeforeTheNextTick) {

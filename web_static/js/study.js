@@ -293,7 +293,16 @@ window.goatDebug = {
 };
 
 async function main() {
-  sprites = await loadSprites();
+  // The sprites, retried: a busy server may refuse a connection now and then.
+  for (let tries = 0; ; tries += 1) {
+    try {
+      sprites = await loadSprites();
+      break;
+    } catch (e) {
+      if (tries >= 4) throw e;
+      await new Promise((res) => setTimeout(res, 500 * (tries + 1)));
+    }
+  }
   $('withdraw-link').addEventListener('click', (e) => { e.preventDefault(); showWithdraw(); });
   $('withdraw-keep').addEventListener('click', () => withdraw(false));
   $('withdraw-delete').addEventListener('click', () => withdraw(true));
