@@ -10,6 +10,8 @@
 #include "game/check.h"
 #include "server/core/config.h"
 #include "server/study/assignment.h"
+#include "server/study/analysis.h"
+#include "cli/draw.h"
 #include "server/study/config.h"
 #include "server/store/export.h"
 #include "server/store/sqlite.h"
@@ -97,6 +99,64 @@ int Export(const ExportArgs& a) {
   return 0;
 }
 
+struct ReportArgs {
+  std::string db = "data/goat.db";
+  std::string study;
+  std::string out;
+  std::string reference = "goat";
+  double idle = 0.25;
+  bool no_plots = false;
+};
+
+int Report(const ReportArgs& a) {
+  namespace store = goat::server::store;
+  if (!std::filesystem::exists(a.db)) throw InputError("no database at " + a.db);
+  store::Db db(a.db, /*read_only=*/true);
+  st::AnalysisOptions o;
+  o.study = a.study;
+  o.reference = a.reference;
+  o.idle_threshold = a.idle;
+  const json analysis = st::AnalyzeStudy(db, o);
+  const std::string out = a.out.empty() ? "studies/" + a.study + "/analysis" : a.out;
+  std::filesystem::create_directories(out);
+  std::ofstream(out + "/analysis.json") << analysis.dump(2) << "\n";
+  std::ofstream(out + "/summary.md") << st::AnalysisMarkdown(analysis);
+  json files = {out + "/analysis.json", out + "/summary.md"};
+  if (!a.no_plots) {
+    std::vector<plot::Panel> panels;
+    for (const auto& [layout, L] : analysis["layouts"].items()) {
+      std::vector<std::string> names;
+      std::vector<double> mean, se;
+      for (const auto& [type, t] : L["types"].items()) {
+        names.push_back(type);
+        mean.push_back(t["mean"].get<double>());
+        se.push_back(t["sem"].get<double>());
+      }
+      const std::string png = out + "/scores_" + layout + ".png";
+      goat::cli::WriteBars(png, layout + " (mean ± SEM)", "team score", names, mean, se);
+      files.push_back(png);
+      plot::Panel p;
+      p.title = layout + ": score by round position (learning)";
+      p.x_label = "round";
+      plot::Series sr;
+      sr.name = "mean score";
+      for (const auto& e : L["order"]["per_position"]) {
+        sr.x.push_back(e["position"].get<double>());
+        sr.y.push_back(e["mean"].get<double>());
+      }
+      p.series.push_back(sr);
+      panels.push_back(p);
+    }
+    if (!panels.empty()) {
+      goat::cli::WriteLineCharts(out + "/positions.png", panels);
+      files.push_back(out + "/positions.png");
+    }
+  }
+  std::printf("%s\n", json{{"study", a.study}, {"participants", analysis["participants"]},
+                           {"excluded", analysis["excluded"]}, {"files", files}}.dump(2).c_str());
+  return 0;
+}
+
 }  // namespace
 
 Runner RegisterStudy(CLI::App& app) {
@@ -107,7 +167,7 @@ Runner RegisterStudy(CLI::App& app) {
     uint64_t seed = 1;
   };
   auto a = std::make_shared<Args>();
-  CLI::App* sub = app.add_subcommand("study", "Human-study files and data (validate, simulate-assignment, export)");
+  CLI::App* sub = app.add_subcommand("study", "Human-study files and data (validate, simulate-assignment, export, report)");
   sub->require_subcommand(1);
   CLI::App* validate = sub->add_subcommand(
       "validate", "Check a study file: strict keys, every agent buildable, checkpoints on their layout and dynamics");
@@ -130,7 +190,18 @@ Runner RegisterStudy(CLI::App& app) {
   exp->add_flag("--include-prolific-ids", e->prolific, "also write bonus.csv (Prolific id, total score)");
   exp->add_flag("--include-test", e->test, "keep test participants");
   exp->add_flag("--include-incomplete", e->incomplete, "keep interrupted trials");
-  return [a, e, validate, sim, exp] {
+  auto r = std::make_shared<ReportArgs>();
+  CLI::App* rep = sub->add_subcommand(
+      "report", "Analyse a study: mean ± SEM per partner type and layout, paired comparisons of the reference "
+                "type (t-test, Wilcoxon, Holm, CIs, d_z), order and seat effects; analysis.json, summary.md, PNGs");
+  rep->add_option("--db", r->db, "the study database (default data/goat.db)");
+  rep->add_option("--study", r->study, "study id")->required();
+  rep->add_option("--out", r->out, "output folder (default studies/ID/analysis)");
+  rep->add_option("--reference", r->reference, "partner type compared with every other (default goat)");
+  rep->add_option("--idle-threshold", r->idle, "button presses per step below which a main round is idle (0.25)");
+  rep->add_flag("--no-plots", r->no_plots, "write no PNG");
+  return [a, e, r, validate, sim, exp, rep] {
+    if (rep->parsed()) return Report(*r);
     if (exp->parsed()) return Export(*e);
     if (validate->parsed()) return Validate(a->file);
     if (sim->parsed()) return Simulate(a->file, a->participants, a->dropout, a->seed);

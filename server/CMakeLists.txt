@@ -50,6 +50,7 @@ goat_add_library(goat_server_study
     study/config.cc
     study/assignment.cc
     study/service.cc
+    study/analysis.cc
   DEPS goat_server_core goat_server_store goat_agents nlohmann_json::nlohmann_json)
 find_package(SQLite3 REQUIRED)  # Debian libsqlite3-dev
 goat_add_library(goat_server_store

@@ -105,7 +105,7 @@ add_test(NAME long_learning_checks
                  ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(long_learning_checks PROPERTIES TIMEOUT 14400 SKIP_RETURN_CODE 77 LABELS long)
 goat_add_test(study_tests
-  SOURCES study/assignment_test.cc study/store_test.cc
+  SOURCES study/assignment_test.cc study/store_test.cc study/analysis_test.cc
   DEPS goat_server_study goat_server_store nlohmann_json::nlohmann_json
   LABELS unit)
 goat_add_test(study_flow_tests

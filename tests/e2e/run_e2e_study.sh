@@ -52,4 +52,7 @@ if [ "$steps" != "690" ]; then
   exit 1
 fi
 "$goat" import-human-data "$out/export/trials.jsonl" --out "$out/reimported.jsonl" > "$out/import.json"
+"$goat" study report --db "$out/goat.db" --study e2e --reference typeone --out "$out/analysis" > "$out/report.json"
+grep -q '| typeone | 3 |' "$out/analysis/summary.md" || { echo "e2e study: the report lacks the per-type table" >&2; cat "$out/analysis/summary.md" >&2; exit 1; }
+[ -s "$out/analysis/scores_cramped_room.png" ] || { echo "e2e study: no score plot" >&2; exit 1; }
 echo "e2e study ok: 3 participants completed; export: $steps steps; re-imported with goat import-human-data"
