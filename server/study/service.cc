@@ -898,6 +898,37 @@ json StudyService::Progress() {
   });
 }
 
+json StudyService::Participants(const std::string& study) {
+  const int64_t now = NowMs();
+  std::map<std::string, LiveRound> live;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    live = live_;
+  }
+  return store_.Read([&](Db& db) {
+    json out = json::array();
+    Stmt q(db,
+           "SELECT id, status, COALESCE(outcome, ''), stage, round, attempt, is_test, last_activity_ms, "
+           "COALESCE(exclusion, ''), COALESCE(json_extract(plan, '$.layout'), ''), "
+           "(SELECT COUNT(*) FROM trials t WHERE t.participant_id = p.id AND t.status = 'complete' AND t.kind = 'main'), "
+           "(SELECT COUNT(*) FROM events e WHERE e.participant_id = p.id AND e.kind IN ('client_blur', 'client_hidden')) "
+           "FROM participants p WHERE study_id = ? ORDER BY created_at");
+    q.Bind(1, study);
+    while (q.Step()) {
+      json row = {{"id", q.Text(0)}, {"status", q.Text(1)}, {"outcome", q.Text(2)}, {"stage", q.Text(3)},
+                  {"round", q.Int(4)}, {"attempt", q.Int(5)}, {"test", q.Int(6) != 0},
+                  {"idle_s", (now - q.Int(7)) / 1000}, {"exclusion", q.Text(8)}, {"layout", q.Text(9)},
+                  {"main_rounds_done", q.Int(10)}, {"focus_losses", q.Int(11)}};
+      auto it = live.find(q.Text(0));
+      if (it != live.end()) {
+        if (auto g = it->second.live.lock(); g && !g->over) row["live_game"] = it->second.game_id;
+      }
+      out.push_back(std::move(row));
+    }
+    return out;
+  });
+}
+
 void StudyService::AddRoutes(RouteTable& routes) {
   const std::string static_dir = FindStaticDir(lobby_.config().static_dir);
   auto guard = [](auto fn) {
@@ -923,6 +954,12 @@ void StudyService::AddRoutes(RouteTable& routes) {
   routes.Get("/api/participant/completion", guard([this](const HttpRequest& r) { return Completion(r); }));
   routes.Get("/api/admin/studies", guard([this](const HttpRequest&) { return HttpResponse::Json(200, Progress().dump()); }),
              RouteAuth::kAdmin);
+  routes.Get("/api/admin/studies/{id}/participants", guard([this](const HttpRequest& r) {
+               if (!Study(r.params.at("id"))) return JsonError(404, "no such study");
+               return HttpResponse::Json(200, Participants(r.params.at("id")).dump());
+             }),
+             RouteAuth::kAdmin);
+  routes.Get("/admin", [static_dir](const HttpRequest&) { return HttpResponse::File(static_dir, "admin.html"); });
 }
 
 }  // namespace goat::server::study

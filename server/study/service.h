@@ -40,6 +40,8 @@ class StudyService {
   const std::vector<StudyConfig>& studies() const { return studies_; }
   // Admin: progress of every study (participants by status and stage, trials) as JSON.
   nlohmann::json Progress();
+  // Admin: every participant of a study (stage, round, last activity, flags, live game).
+  nlohmann::json Participants(const std::string& study);
 
   // The routes' work, public for tests without sockets.
   HttpResponse Enter(const HttpRequest& req);
