@@ -166,11 +166,11 @@ TEST(StudyFlow, ThreeParticipantsCompleteAndEveryStepIsRecordedAndMasked) {
   auto admin = HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies", {{"Authorization", std::string("Bearer ") + kAdmin}});
   ASSERT_EQ(admin.status, 200);
   EXPECT_EQ(json::parse(admin.body)[0]["participants"]["completed/done"], 3);
-  auto people = HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants",
+  auto listed = HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants",
                          {{"Authorization", std::string("Bearer ") + kAdmin}});
-  ASSERT_EQ(people.status, 200);
-  EXPECT_EQ(json::parse(people.body).size(), 3u);
-  EXPECT_EQ(json::parse(people.body)[0]["main_rounds_done"], 2);
+  ASSERT_EQ(listed.status, 200);
+  EXPECT_EQ(json::parse(listed.body).size(), 3u);
+  EXPECT_EQ(json::parse(listed.body)[0]["main_rounds_done"], 2);
   EXPECT_EQ(HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants").status, 401);
   EXPECT_EQ(HttpCall("127.0.0.1", d.port, "GET", "/admin").status, 200);
 }
