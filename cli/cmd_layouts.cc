@@ -5,6 +5,7 @@
 #include "cli/commands.h"
 #include "game/check.h"
 #include "game/overcooked.h"
+#include "server/core/config.h"
 
 namespace goat::cli {
 
@@ -51,8 +52,26 @@ int ShowLayout(const std::string& name, bool old_dynamics) {
   const State& s = L.start_state();
   for (int i = 0; i < s.num_players; ++i)
     rows[s.players[i].y][s.players[i].x] = static_cast<char>('1' + i);
-  std::printf("%s  (%dx%d, %d players, %s dynamics)\n\n", L.name().c_str(), L.width(), L.height(),
+  std::printf("%s  (%dx%d, %d players, %s dynamics)\n", L.name().c_str(), L.width(), L.height(),
               L.num_players(), L.old_dynamics() ? "old" : "new");
+  // What `goat serve` (its default config) plays: its offer's dynamics, else the file's; a
+  // checkpoint partner always plays under the dynamics it was trained with.
+  {
+    const server::ServerConfig c = server::DefaultServerConfig();
+    std::optional<bool> offer;
+    bool offered = false;
+    for (const auto& l : c.layouts)
+      if (l.name == name) {
+        offered = true;
+        offer = l.old_dynamics;
+      }
+    const bool file_old = Layout::Load(name).old_dynamics();
+    const bool serve_old = offer.value_or(file_old);
+    std::printf("goat serve plays it with %s dynamics (%s): %s\n", serve_old ? "old" : "new",
+                offered ? (offer ? "the server's default offer" : "the layout file's setting") : "the layout file's setting; not in the default lobby",
+                serve_old ? "a full pot starts cooking by itself" : "press space at a full pot to start cooking");
+    std::printf("a checkpoint partner is always played under the dynamics it was trained with\n\n");
+  }
   for (const auto& r : rows) std::printf("    %s\n", r.c_str());
   std::printf("\n    X counter  P pot  O onions  T tomatoes  D dishes  S serving  1-9 players\n\n");
   std::printf("orders (value, cook time):\n");

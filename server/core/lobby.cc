@@ -1,6 +1,8 @@
 #include "server/core/lobby.h"
 
 #include <chrono>
+#include <filesystem>
+#include <fstream>
 #include <ctime>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -10,6 +12,20 @@
 
 namespace goat::server {
 namespace ov = goat::overcooked;
+
+std::optional<bool> TrainedDynamics(const std::string& agent) {
+  const std::string dir = agents::CheckpointDir(agent);
+  if (dir.empty()) return std::nullopt;
+  std::ifstream in(std::filesystem::path(dir) / "config.json");
+  const auto cfg = nlohmann::json::parse(in, nullptr, false);
+  if (!cfg.is_object() || !cfg.contains("old_dynamics") || !cfg["old_dynamics"].is_boolean()) return std::nullopt;
+  return cfg["old_dynamics"].get<bool>();
+}
+
+std::string CookingRule(bool old_dynamics) {
+  return old_dynamics ? "A full pot starts cooking by itself as soon as it holds three ingredients."
+                      : "Press SPACE at a full pot to start cooking it.";
+}
 
 AgentFactory EmbeddedAgentFactory() {
   return [](const std::string& name, uint64_t seed) { return MakeEmbeddedAgent(agents::MakeAgent(name), seed); };
@@ -187,6 +203,18 @@ Lobby::Created Lobby::CreateGame(GameSpec spec, std::optional<int64_t> ref) {
     std::lock_guard<std::mutex> lock(mu_);
     if (Full(spec.address, &out.error, ref)) return out;
   }
+  // A checkpoint is played under the dynamics it was trained with: they decide the game's unless
+  // the plan names other ones (then the game is refused).
+  for (size_t i = 0; i < spec.seats.size(); ++i) {
+    if (spec.seats[i].kind != SeatKind::kAgent) continue;
+    const auto trained = TrainedDynamics(spec.seats[i].agent);
+    if (!trained) continue;
+    if (spec.old_dynamics && *spec.old_dynamics != *trained)
+      return fail(ErrorCode::kBadAgent, "agent '" + spec.seats[i].agent + "' was trained with " +
+                                            (*trained ? "old" : "new") + " dynamics; this game asks for " +
+                                            (*spec.old_dynamics ? "old" : "new") + " ones");
+    spec.old_dynamics = trained;
+  }
   Rng seeds(0);
   uint64_t seed = 0;
   {
@@ -351,12 +379,23 @@ std::string Lobby::LobbyJson() const {
   nlohmann::json j;
   j["free_play"] = config_.free_play;
   j["layouts"] = nlohmann::json::array();
-  for (const auto& l : config_.layouts)
-    j["layouts"].push_back({{"name", l.name}, {"title", LayoutTitle(l.name)}});
+  for (const auto& l : config_.layouts) {
+    bool old = l.old_dynamics.value_or(false);
+    if (!l.old_dynamics) {
+      try {
+        old = ov::Layout::Load(l.name).old_dynamics();
+      } catch (const InputError&) {
+      }
+    }
+    j["layouts"].push_back({{"name", l.name}, {"title", LayoutTitle(l.name)}, {"old_dynamics", old}, {"rule", CookingRule(old)}});
+  }
   j["agents"] = nlohmann::json::array();
   if (!config_.free_play) return j.dump();  // a study deployment: nothing about agents or games
-  for (const auto& a : config_.agents)
-    j["agents"].push_back({{"name", a.name}, {"label", a.label}, {"layouts", a.layouts}});
+  for (const auto& a : config_.agents) {
+    nlohmann::json e = {{"name", a.name}, {"label", a.label}, {"layouts", a.layouts}};
+    if (const auto trained = TrainedDynamics(a.name)) e["old_dynamics"] = *trained;  // the game uses these
+    j["agents"].push_back(std::move(e));
+  }
   j["open_games"] = nlohmann::json::array();
   for (const auto& [id, layout] : OpenGames()) j["open_games"].push_back({{"game_id", id}, {"layout", layout}});
   j["tick_ms"] = config_.tick_ms;

@@ -38,6 +38,10 @@ using HostFactory = std::function<std::shared_ptr<GameHost>(std::function<void()
 using AgentFactory = std::function<std::unique_ptr<SeatAgent>(const std::string& name, uint64_t seed)>;
 // The registry's agents (agents::MakeAgent), run inside the server.
 AgentFactory EmbeddedAgentFactory();
+// The dynamics a checkpoint agent was trained with (its config.json), nullopt for other agents.
+std::optional<bool> TrainedDynamics(const std::string& agent);
+// The kitchen's cooking rule in words, for players before a game.
+std::string CookingRule(bool old_dynamics);
 
 // One seat of a server-side plan.
 struct SeatPlan {

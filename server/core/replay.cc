@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "server/core/log.h"
@@ -229,6 +230,57 @@ std::vector<std::string> ReplayStore::Newest(size_t n) const {
   std::lock_guard<std::mutex> lock(mu_);
   std::vector<std::string> out;
   for (auto it = index_.rbegin(); it != index_.rend() && out.size() < n; ++it) out.push_back(*it);
+  return out;
+}
+
+std::vector<ReplayStore::Summary> ReplayStore::Summaries(size_t n) const {
+  std::vector<Summary> out;
+  for (const std::string& name : Newest(n)) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      auto it = summaries_.find(name);
+      if (it != summaries_.end()) {
+        out.push_back(it->second);
+        continue;
+      }
+    }
+    Summary s;
+    s.name = name;
+    if (name.size() >= 16)  // 20261219T041500Z_… → 2026-12-19 04:15 UTC
+      s.date = name.substr(0, 4) + "-" + name.substr(4, 2) + "-" + name.substr(6, 2) + " " + name.substr(9, 2) + ":" +
+               name.substr(11, 2) + " UTC";
+    std::ifstream in(fs::path(dir_) / name);
+    std::string first, line, last;
+    if (std::getline(in, first)) {
+      // The last line: seek near the end (it is short) rather than read the whole file.
+      in.clear();
+      in.seekg(0, std::ios::end);
+      const std::streamoff size = in.tellg();
+      in.seekg(std::max<std::streamoff>(0, size - 4096));
+      while (std::getline(in, line))
+        if (!line.empty()) last = line;
+    }
+    const auto f = nlohmann::json::parse(first, nullptr, false);
+    if (f.is_object()) {
+      s.layout = f.value("layout_name", "");
+      for (int k = 0; k < 4; ++k) {
+        const std::string key = "player_" + std::to_string(k) + "_id";
+        if (!f.contains(key)) break;
+        const bool human = f.value("player_" + std::to_string(k) + "_is_human", false);
+        const std::string id = f[key].is_string() ? f[key].get<std::string>() : "";
+        s.players.push_back(human ? "human" : id.rfind("ai:", 0) == 0 ? id : (id.rfind("bot:", 0) == 0 ? "bot" : "player"));
+      }
+    }
+    const auto l = nlohmann::json::parse(last, nullptr, false);
+    if (l.is_object() && l.contains("game_over")) {
+      s.steps = l["game_over"].value("steps", 0);
+      s.score = l["game_over"].value("score", 0.0);
+      s.reason = l["game_over"].value("reason", "");
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    summaries_[name] = s;
+    out.push_back(std::move(s));
+  }
   return out;
 }
 

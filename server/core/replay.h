@@ -19,6 +19,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <map>
 #include <set>
 #include <string>
 #include <thread>
@@ -45,6 +46,16 @@ class ReplayStore {
   // Finished replays, newest first (names start with a UTC time stamp), at most n.
   std::vector<std::string> Newest(size_t n) const;
   bool Has(const std::string& name) const;
+  // The newest n finished replays with what a list shows: layout, the players (human or
+  // "ai:<agent>"), steps, final score, end reason, date (from the name). Read from each file's
+  // first and last line once, then cached.
+  struct Summary {
+    std::string name, layout, date, reason;
+    std::vector<std::string> players;
+    int steps = 0;
+    double score = 0;
+  };
+  std::vector<Summary> Summaries(size_t n) const;
   // Blocks until every queued finalisation is done.
   void Flush();
   const std::string& dir() const { return dir_; }
@@ -75,6 +86,7 @@ class ReplayStore {
   std::condition_variable cv_, done_cv_;
   std::deque<Job> queue_;
   std::set<std::string> index_;
+  mutable std::map<std::string, Summary> summaries_;
   bool stop_ = false;
   int busy_ = 0;
   std::thread thread_;

@@ -1064,9 +1064,17 @@ void Server::Impl::AddBuiltInRoutes() {
     return R::File(static_dir, "play.html");
   });
   routes.Get("/replay", [this](const HttpRequest&) { return R::File(static_dir, "replay.html"); });
+  routes.Get("/instructions", [this](const HttpRequest&) { return R::File(static_dir, "instructions.html"); });
+  routes.Get("/tutorial", [this](const HttpRequest&) {
+    if (!config.free_play) return R::Text(404, "free play is off\n");
+    return R::File(static_dir, "tutorial.html");
+  });
   routes.Get("/api/lobby", [this](const HttpRequest&) { return R::Json(200, lobby->LobbyJson()); });
   routes.Get("/api/replays", [this](const HttpRequest&) {
-    nlohmann::json list = lobby->replays().Newest(200);
+    nlohmann::json list = nlohmann::json::array();
+    for (const auto& s : lobby->replays().Summaries(200))
+      list.push_back({{"name", s.name}, {"layout", s.layout}, {"title", LayoutTitle(s.layout)}, {"players", s.players},
+                      {"steps", s.steps}, {"score", s.score}, {"reason", s.reason}, {"date", s.date}});
     return R::Json(200, list.dump());
   }, RouteAuth::kAdminUnlessFreePlay);
   routes.Get("/replays/*", [this](const HttpRequest& req) {

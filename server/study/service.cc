@@ -69,12 +69,6 @@ std::string Utf8Chars(const std::string& s, size_t* n) {
   return s;
 }
 
-// The kitchen's cooking rule in words, said before every round.
-std::string RuleText(bool old_dynamics) {
-  return old_dynamics ? "A full pot starts cooking by itself as soon as it holds three ingredients."
-                      : "Press SPACE at a full pot to start cooking it.";
-}
-
 json QuestionsJson(const std::vector<Question>& qs) {
   json out = json::array();
   static const char* kTypes[] = {"choice", "likert", "number", "text"};
@@ -530,7 +524,7 @@ json StudyService::StageJson(const Row& p, const StudyConfig& c) {
                  {"steps", steps},
                  {"seconds", steps * c.tick_ms / 1000.0},
                  {"layout_title", LayoutTitle(layout)},
-                 {"rule", RuleText(old_dynamics)},
+                 {"rule", CookingRule(old_dynamics)},
                  {"repeat", p.attempt > 1}};
   } else if (p.stage == "ended") {
     j["outcome"] = p.outcome;

@@ -69,6 +69,25 @@ try {
     { timeout: 90000 });
   const hud = { time: await page.textContent('#time-left'), score: await page.textContent('#score') };
   await page.screenshot({ path: path.join(outDir, 'play.png') });
+  // The game-over screen: a plain summary and "play again" (leave ends the game at once).
+  await page.click('#leave');
+  await page.waitForURL(`${base}/`);
+  // Phone width: the lobby, replay, instructions and tutorial pages fit 390 px.
+  const phone = await browser.newPage({ viewport: { width: 390, height: 844 } });
+  phone.on('pageerror', (e) => errors.push(e.message));
+  for (const p of ['/', '/replay', '/instructions', '/tutorial', '/play?layout=tutorial_0&partner=stay&tutorial=0']) {
+    await phone.goto(`${base}${p}`);
+    await phone.waitForTimeout(600);
+    const width = await phone.evaluate(() => document.documentElement.scrollWidth);
+    assert.ok(width <= 390, `${p} is ${width} px wide at a 390-px viewport`);
+  }
+  assert.match(await phone.textContent('#rule'), /press space at a full pot/);
+  assert.match(await phone.textContent('#tutorial-goal'), /Step 1/);
+  await phone.screenshot({ path: path.join(outDir, 'tutorial-390.png') });
+  await phone.goto(`${base}/`);
+  await phone.waitForSelector('#replays tr');
+  assert.match(await phone.textContent('#replays'), /Cramped Room/);
+  await phone.screenshot({ path: path.join(outDir, 'lobby-390.png'), fullPage: true });
   assert.deepEqual(errors, [], `page errors: ${errors.join('; ')}`);
   console.log(`e2e ok: chef moved from [${start.position}] and picked up ${held}, time ${timeBefore} -> ${hud.time}, score ${hud.score}; screenshots in ${outDir}`);
 } catch (err) {

@@ -12,7 +12,11 @@
 #include "server/core/http.h"
 #include "server/core/lobby.h"
 #include "server/core/record.h"
+#include "server/core/replay.h"
 #include "server/core/session.h"
+
+#include <filesystem>
+#include <unistd.h>
 
 namespace goat::server {
 namespace {
@@ -315,6 +319,70 @@ TEST(ServerHttp, QueryAndCookieParsing) {
   EXPECT_FALSE(ParseQuery("a=%2"));
   EXPECT_EQ(CookieValue("x=1; goat_participant=tok; y=2", "goat_participant"), "tok");
   EXPECT_EQ(CookieValue("goat_participantx=1", "goat_participant"), "");
+}
+
+}  // namespace
+}  // namespace goat::server
+
+namespace goat::server {
+namespace {
+
+TEST(ServerPlan, ACheckpointPlaysUnderTheDynamicsItWasTrainedWith) {
+  setenv("GOAT_CHECKPOINTS", (std::string(GOAT_SOURCE_DIR) + "/checkpoints").c_str(), 1);
+  const std::string agent = "goat:diverse_counter_circuit_6x5:seed1";
+  ASSERT_EQ(TrainedDynamics(agent), std::optional<bool>(true));
+  EXPECT_EQ(TrainedDynamics("greedy"), std::nullopt);
+  ServerConfig c;
+  c.replays_dir = testing::TempDir() + "/goat-plan-replays3";
+  c.layouts = {{"diverse_counter_circuit_6x5", false}};  // the server would offer new dynamics
+  Lobby lobby(c, [](std::function<void()>) { return std::make_shared<InlineHost>(); },
+              [] { return TimePoint{} + std::chrono::hours(1); }, nullptr);
+  GameSpec spec;
+  spec.layout = "diverse_counter_circuit_6x5";
+  spec.seats.resize(2);
+  spec.seats[0].kind = SeatKind::kOpen;
+  spec.seats[1].kind = SeatKind::kAgent;
+  spec.seats[1].agent = agent;
+  auto made = lobby.CreateGame(spec);
+  ASSERT_FALSE(made.error) << made.error->message;
+  EXPECT_TRUE(made.live->game->layout().old_dynamics());  // the checkpoint's, not the offer's
+  spec.old_dynamics = false;                               // a plan that insists on others
+  auto refused = lobby.CreateGame(spec);
+  ASSERT_TRUE(refused.error);
+  EXPECT_EQ(refused.error->code, ErrorCode::kBadAgent);
+  EXPECT_NE(refused.error->message.find("trained with old dynamics"), std::string::npos);
+  // The lobby says which rule each kitchen plays, and which dynamics a checkpoint brings.
+  const json lobby_json = json::parse(lobby.LobbyJson());
+  EXPECT_EQ(lobby_json["layouts"][0]["rule"], "Press SPACE at a full pot to start cooking it.");
+}
+
+TEST(ServerPlan, ReplaySummariesListLayoutPlayersScoreAndDate) {
+  const std::string dir = testing::TempDir() + "/goat-summaries-" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  ReplayStore store(dir, 1 << 20);
+  store.Recover();
+  const ov::Layout L = ov::Layout::Load("cramped_room");
+  auto rec = store.Open("20261219T041500Z_cramped_room_gs.jsonl");
+  ASSERT_TRUE(rec);
+  StepRecord r;
+  r.layout = &L;
+  r.state = L.start_state();
+  r.player_ids = {"player:abc", "ai:greedy"};
+  r.is_human = {true, false};
+  for (int t = 0; t < 3; ++t) {
+    r.t = t;
+    rec->Step(r);
+  }
+  rec->End("horizon", 3, 20, nullptr);
+  store.Flush();
+  auto list = store.Summaries(10);
+  ASSERT_EQ(list.size(), 1u);
+  EXPECT_EQ(list[0].layout, "cramped_room");
+  EXPECT_EQ(list[0].players, (std::vector<std::string>{"human", "ai:greedy"}));
+  EXPECT_EQ(list[0].steps, 3);
+  EXPECT_EQ(list[0].score, 20);
+  EXPECT_EQ(list[0].reason, "horizon");
+  EXPECT_EQ(list[0].date, "2026-12-19 04:15 UTC");
 }
 
 }  // namespace

@@ -13,6 +13,16 @@ async function main() {
   const layoutSel = $('layout');
   for (const l of lobby.layouts) layoutSel.appendChild(option(l.name, `${l.title} (${l.name})`));
   const partnerSel = $('partner');
+  const showRule = () => {
+    const l = lobby.layouts.find((x) => x.name === layoutSel.value);
+    const a = lobby.agents.find((x) => x.name === partnerSel.value);
+    let text = l ? `In this kitchen: ${l.rule}` : '';
+    if (a && a.old_dynamics !== undefined && l && a.old_dynamics !== l.old_dynamics) {
+      text = `This partner was trained with the ${a.old_dynamics ? 'old' : 'new'} cooking rules, so the game uses them: `
+        + (a.old_dynamics ? 'a full pot starts cooking by itself.' : 'press space at a full pot to start it.');
+    }
+    $('rule').textContent = text;
+  };
   const fillPartners = () => {
     const layout = layoutSel.value;
     partnerSel.replaceChildren();
@@ -22,8 +32,10 @@ async function main() {
     partnerSel.appendChild(option('open', 'another person or bot (open seat)'));
     partnerSel.appendChild(option('watch', 'watch: greedy vs greedy'));
   };
-  layoutSel.addEventListener('change', fillPartners);
+  layoutSel.addEventListener('change', () => { fillPartners(); showRule(); });
+  partnerSel.addEventListener('change', showRule);
   fillPartners();
+  showRule();
   $('new-game').addEventListener('submit', (e) => {
     e.preventDefault();
     const q = new URLSearchParams({ layout: layoutSel.value, partner: partnerSel.value, seat: $('seat').value });
@@ -47,6 +59,32 @@ async function main() {
   }
   const replays = await fetch('/api/replays').then((r) => r.json()).catch(() => []);
   $('replay-count').textContent = `${replays.length} saved game${replays.length === 1 ? '' : 's'}`;
+  const table = $('replays');
+  if (replays.length) {
+    const head = document.createElement('tr');
+    for (const h of ['date', 'kitchen', 'players', 'score', '']) {
+      const th = document.createElement('th');
+      th.textContent = h;
+      head.appendChild(th);
+    }
+    table.appendChild(head);
+  }
+  for (const r of replays.slice(0, 10)) {
+    const tr = document.createElement('tr');
+    const players = r.players.map((p) => (p.startsWith('ai:') ? p.slice(3) : p)).join(' + ');
+    for (const c of [r.date, r.title || r.layout, players, String(r.score)]) {
+      const td = document.createElement('td');
+      td.textContent = c;
+      tr.appendChild(td);
+    }
+    const td = document.createElement('td');
+    const a = document.createElement('a');
+    a.href = `/replay?${new URLSearchParams({ file: r.name })}`;
+    a.textContent = 'watch';
+    td.appendChild(a);
+    tr.appendChild(td);
+    table.appendChild(tr);
+  }
 }
 
 main().catch((err) => { document.body.append(`Error: ${err.message}`); });

@@ -46,15 +46,27 @@ function onMessage(msg) {
       break;
     case 'game_start':
       view.start(msg, Math.max(200, window.innerWidth - 40), Math.max(200, window.innerHeight - 220));
+      // The kitchen's cooking rule, in words, before the game starts.
+      $('rule').textContent = msg.layout.old_dynamics
+        ? 'In this kitchen a full pot starts cooking by itself as soon as it holds three ingredients.'
+        : 'In this kitchen you press space at a full pot to start cooking it.';
       break;
     case 'state':
+      if (msg.reward > 0) soupsServed += 1;
       view.onState(msg);
       break;
-    case 'game_over':
-      view.end(`Game over (${msg.reason.replace('_', ' ')}). Score: ${msg.score}`);
+    case 'game_over': {
+      const soups = countSoups();
+      const why = { horizon: 'Time is up!', left: 'You left the game.', partner_left: 'Your partner left.' }[msg.reason]
+        || `The game ended (${msg.reason.replace('_', ' ')}).`;
+      view.end(`${why} Score: ${msg.score}`);
+      $('summary-title').textContent = why;
+      $('summary-text').textContent = `Your team served ${soups} soup${soups === 1 ? '' : 's'} for a score of ${msg.score} in ${msg.timestep} steps.`;
+      $('summary').hidden = false;
       $('again').hidden = false;
       status(`Game over: ${msg.reason}. Final score ${msg.score}.`);
       break;
+    }
     case 'error':
       status(`Server: ${msg.message}`);
       if (msg.fatal) $('again').hidden = false;
@@ -63,6 +75,18 @@ function onMessage(msg) {
       break;
   }
 }
+
+// Soups served so far: delivery events are not on the plain state stream, so count the reward
+// steps seen (each state message carries its step's reward).
+let soupsServed = 0;
+function countSoups() { return soupsServed; }
+
+const TUTORIAL_GOALS = [
+  'Step 1: put three onions into a pot, press space at it, then take a dish, take the soup and serve it.',
+  'Step 2: serve a soup the order bar asks for (onions and tomatoes).',
+  'Step 3: any soup counts here; the bonus order is worth more.',
+  'Step 4: with an AI partner: split the work and serve as many soups as you can.',
+];
 
 function focusLost(kind) {
   send({ type: 'client_event', kind, client_ms: Date.now() });
@@ -99,6 +123,18 @@ async function main() {
     else send({ type: 'client_event', kind: 'visible', client_ms: Date.now() });
   });
   $('focus-overlay').addEventListener('click', () => { $('focus-overlay').hidden = true; window.focus(); });
+  const step = params.get('tutorial');
+  if (step !== null && TUTORIAL_GOALS[Number(step)]) {
+    $('tutorial-goal').textContent = TUTORIAL_GOALS[Number(step)];
+    $('tutorial-goal').hidden = false;
+    const next = Number(step) + 1;
+    if (next < TUTORIAL_GOALS.length) {
+      const layouts = ['tutorial_0', 'tutorial_1', 'tutorial_2', 'tutorial_3'];
+      $('next-step').href = `/play?${new URLSearchParams({ layout: layouts[next], partner: next === 3 ? 'greedy' : 'stay', tutorial: String(next) })}`;
+      $('next-step').hidden = false;
+    }
+  }
+  $('again-button').addEventListener('click', () => window.location.reload());
   $('leave').addEventListener('click', () => { send({ type: 'leave' }); window.location.href = '/'; });
 }
 

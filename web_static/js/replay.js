@@ -62,10 +62,11 @@ function togglePlay() {
 async function main() {
   sprites = await loadSprites();
   const list = await fetch('/api/replays').then((r) => r.json()).catch(() => []);
-  for (const n of list) {
+  for (const r of list) {
     const o = document.createElement('option');
-    o.value = n;
-    o.textContent = n;
+    o.value = r.name;
+    const players = r.players.map((p) => (p.startsWith('ai:') ? p.slice(3) : p)).join(' + ');
+    o.textContent = `${r.date} — ${r.title || r.layout} — ${players} — score ${r.score}`;
     $('replay-list').appendChild(o);
   }
   $('replay-list').addEventListener('change', async (e) => {
