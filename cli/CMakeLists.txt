@@ -12,6 +12,7 @@ goat_add_executable(goat_cli
     cmd_study.cc
     cmd_render.cc
     cmd_bench_server.cc
+    cmd_bench_study.cc
     cmd_train.cc
     cmd_train_pop.cc
     cmd_train_coop.cc
@@ -24,7 +25,7 @@ goat_add_executable(goat_cli
     bench_common.cc
     draw.cc
     files.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
 target_compile_definitions(goat_cli PRIVATE GOAT_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

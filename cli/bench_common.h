@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <string>
 
 #include "agents/policy.h"
 #include "game/overcooked.h"
@@ -40,5 +41,12 @@ struct Latency {
 // One action at batch 1 as a server agent takes it: encode the state, one recurrent step of the
 // actor, sample (3000 calls, the first 500 dropped as warm-up).
 Latency Batch1Latency(const overcooked::Layout& layout, agents::RecurrentNet& actor, Rng& rng);
+
+// This process's CPU time (user + system), seconds; a /proc/self/status field in MB ("VmRSS:").
+double CpuSeconds();
+double StatusMb(const char* key);
+// Pipes between a benchmark and the client process it forks.
+bool WriteAll(int fd, const std::string& s);
+std::string ReadAll(int fd);
 
 }  // namespace goat::cli

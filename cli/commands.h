@@ -22,6 +22,7 @@ Runner RegisterPlot(CLI::App& app);
 nlohmann::json PlotRunDirectory(const std::string& run, const std::string& out_png = "");
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
+void RegisterBenchStudy(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
