@@ -44,6 +44,8 @@ std::string StudyJson(int grace_s = 5) {
     "instructions":[{"title":"Move","text":"Arrows.","image":"space-arrows.png"}],
     "quiz":[{"id":"q1","text":"Pot?","choices":["a","b"],"correct":"b"}],
     "background_questions":[{"id":"age","type":"choice","text":"Age","choices":["18-24","25+"]}],
+    "post_round_questions":[{"id":"fun","type":"likert","text":"I enjoyed playing with the partner"},
+                            {"id":"rating","type":"number","text":"Coordination, 1 to 5","min":1,"max":5}],
     "final_questions":[{"id":"attn","type":"likert","text":"Pick Disagree","attention_expect":"Disagree"},
                        {"id":"comments","type":"text","text":"Comments","required":false}],
     "layouts":[{"name":"cramped_room","quota":10}],
@@ -123,6 +125,8 @@ TEST(StudyFlow, ThreeParticipantsCompleteAndEveryStepIsRecordedAndMasked) {
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials t WHERE steps != (SELECT COUNT(*) FROM steps s WHERE s.trial_id = t.id)"), 0);
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM participants WHERE status = 'completed' AND exclusion IS NULL"), 3);
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM answers WHERE question_id = 'attn' AND value = 'Disagree'"), 3);
+  // Post-round answers, one page per main round.
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM answers WHERE page IN ('post_round_1', 'post_round_2') AND question_id = 'fun'"), 6);
   // Balanced within the two types: each participant met both, one per round.
   EXPECT_EQ(d.Count("SELECT COUNT(DISTINCT participant_id || agent_type) FROM trials WHERE kind = 'main'"), 6);
   // Masking: no agent name, type, seed label or checkpoint in anything a participant received.
@@ -244,6 +248,36 @@ TEST(StudyFlow, HostileRequestsAreRefusedAndLeaveTheDataIntact) {
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM audit"), 1);
   EXPECT_EQ(p.Get()["stage"], "ended");
   EXPECT_EQ(p.Enter("PROLIFIC_PID=victim&STUDY_ID=S1&SESSION_ID=c").status, 200);  // "study ended" page
+}
+
+TEST(StudyFlow, ALinkWithoutProlificIdsGetsAGeneratedIdAndTheConditionIsNeverRedrawn) {
+  Deployment d("redraw");
+  SimParticipant p("127.0.0.1", d.port, "flow");
+  ASSERT_EQ(p.Enter().status, 303);  // no Prolific parameters: a generated pseudonymous id
+  json s = p.Get();
+  while (s["stage"] != "practice") {
+    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
+    else p.AnswerPage(d.config, s);
+    s = p.Get();
+  }
+  p.PlayRound(Wander);
+  ASSERT_EQ(p.Get()["stage"], "round");
+  auto plan = [&] {
+    return d.store->Read([&](store::Db& db) {
+      store::Stmt q(db, "SELECT plan FROM participants");
+      q.Step();
+      return q.Text(0);
+    });
+  };
+  const std::string first = plan();
+  ASSERT_FALSE(first.empty());
+  // Entering again, reloading, asking for the round again: the same plan, the same round.
+  p.Enter();
+  p.Get();
+  ASSERT_EQ(p.Post("/api/participant/round", json::object()).status, 200);
+  ASSERT_EQ(p.Post("/api/participant/round", json::object()).status, 200);  // same game, same key
+  EXPECT_EQ(plan(), first);
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE kind = 'main'"), 1);
 }
 
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
