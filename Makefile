@@ -9,7 +9,7 @@ SANITIZE_DIR ?= build-sanitize
 # Debian packages the build needs, and those only the tests need (checked with dpkg, installed
 # only when missing).
 DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev libeigen3-dev \
-                libgtest-dev libgmock-dev libboost-dev libopencv-dev libspdlog-dev libsqlite3-dev
+                libgtest-dev libgmock-dev libboost-dev libopencv-dev libspdlog-dev libsqlite3-dev cyclonedds-dev cyclonedds-tools
 TEST_DEB_PACKAGES := chromium
 
 # $(call install_missing,PACKAGES)

@@ -1,3 +1,8 @@
+# The CLI's joint between the server and Cyclone DDS (remote agents), a library for the tests.
+goat_add_library(goat_cli_dds
+  SOURCES dds_wiring.cc
+  DEPS goat_server_core goat_server_dds)
+
 # The single `goat` binary.
 goat_add_executable(goat_cli
   OUTPUT_NAME goat
@@ -10,6 +15,7 @@ goat_add_executable(goat_cli
     cmd_bench_nn.cc
     cmd_serve.cc
     cmd_study.cc
+    cmd_worker.cc
     cmd_render.cc
     cmd_bench_server.cc
     cmd_bench_study.cc
@@ -25,7 +31,7 @@ goat_add_executable(goat_cli
     bench_common.cc
     draw.cc
     files.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_cli_dds goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
 target_compile_definitions(goat_cli PRIVATE GOAT_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -6,6 +6,7 @@
 #include "server/core/config.h"
 #include "server/core/log.h"
 #include "server/core/limits.h"
+#include "cli/dds_wiring.h"
 #include "server/net/server.h"
 #include "server/store/store.h"
 #include "server/study/service.h"
@@ -81,7 +82,16 @@ Runner RegisterServe(CLI::App& app) {
     const std::string token_file = server::EnsureBotToken(c);
     std::unique_ptr<server::store::Store> db;
     if (!studies.empty()) db = std::make_unique<server::store::Store>(c.db_path);
-    server::Server s(c);
+    // Remote agents: `dds:<name>` seats are answered by `goat worker` processes on dds_domain.
+    std::unique_ptr<dds::Domain> dds_domain;
+    std::unique_ptr<dds::AgentClient> dds_client;
+    server::AgentFactory factory = server::EmbeddedAgentFactory();
+    if (c.dds_domain >= 0) {
+      dds_domain = std::make_unique<dds::Domain>(c.dds_domain, ReadDdsConfig(c.dds_config));
+      dds_client = std::make_unique<dds::AgentClient>(*dds_domain);
+      factory = DdsAgentFactory(*dds_client);
+    }
+    server::Server s(c, factory);
     std::unique_ptr<server::study::StudyService> service;
     if (db) {
       server::study::ServiceOptions so;

@@ -28,6 +28,9 @@ void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);
 Runner RegisterServe(CLI::App& app);
 Runner RegisterStudy(CLI::App& app);
+Runner RegisterWorker(CLI::App& app);
+// The Cyclone DDS XML of a file ("": the loopback default).
+std::string ReadDdsConfig(const std::string& path);
 Runner RegisterRender(CLI::App& app);
 Runner RegisterTrain(CLI::App& app);
 Runner RegisterVae(CLI::App& app);

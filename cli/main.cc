@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   add(goat::cli::RegisterAgents);
   add(goat::cli::RegisterServe);
   add(goat::cli::RegisterStudy);
+  add(goat::cli::RegisterWorker);
   add(goat::cli::RegisterRender);
   add(goat::cli::RegisterTrain);
   add(goat::cli::RegisterVae);

@@ -193,6 +193,10 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
       c.threads = Int(v, source, k, 0, 256);
     } else if (k == "record_free_play") {
       c.record_free_play = Bool(v, source, k);
+    } else if (k == "dds_domain") {
+      c.dds_domain = Int(v, source, k, -1, 230);
+    } else if (k == "dds_config") {
+      c.dds_config = Str(v, source, k);
     } else if (k == "db_path") {
       c.db_path = Str(v, source, k);
     } else if (k == "replays_dir") {
@@ -253,10 +257,15 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
           Fail(source, key, "must be an agent name or {\"name\", \"label\", \"layouts\"}");
         }
         if (o.name.empty()) Fail(source, key + ".name", "missing");
-        try {
-          (void)agents::MakeAgent(o.name);  // resolvable now, not at the first game
-        } catch (const InputError& e) {
-          Fail(source, key, e.what());
+        // A remote agent (`dds:<name>`) is run by a worker: its name is checked there.
+        if (o.name.rfind("dds:", 0) == 0) {
+          if (o.name.size() == 4) Fail(source, key, "'dds:' names no agent");
+        } else {
+          try {
+            (void)agents::MakeAgent(o.name);  // resolvable now, not at the first game
+          } catch (const InputError& e) {
+            Fail(source, key, e.what());
+          }
         }
         if (o.label.empty()) o.label = o.name;
         c.agents.push_back(o);
@@ -268,7 +277,7 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
            "lockstep_timeout_ms, max_games, max_connections, max_connections_per_ip, "
            "max_games_per_ip, max_steps_per_s_per_ip, hello_timeout_ms, open_seat_timeout_s, "
            "idle_timeout_s, max_game_minutes, "
-           "http_timeout_ms, trusted_proxies, allowed_origins, threads, record_free_play, "
+           "http_timeout_ms, trusted_proxies, allowed_origins, threads, record_free_play, db_path, dds_domain, dds_config, "
            "record_bot_games, replays_quota_mb, replays_dir, static_dir, log_level, log_format, "
            "layouts, agents)");
     }
@@ -279,6 +288,9 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
   if (c.horizon > c.max_horizon) Fail(source, "horizon", "must not exceed max_horizon");
   if (!c.admin_token.empty() && c.admin_token.size() < 32)
     Fail(source, "admin_token_file", "the admin token must be at least 32 random characters");
+  for (const auto& a : c.agents)
+    if (a.name.rfind("dds:", 0) == 0 && c.dds_domain < 0)
+      Fail(source, "agents", "agent '" + a.name + "' is remote: set dds_domain (and run goat worker there)");
   return c;
 }
 

@@ -58,6 +58,8 @@ struct ServerConfig {
   int64_t replays_quota_mb = 1024;  // recording stops (logged) once the replay folder holds this
   std::string replays_dir = "data/replays";
   std::string db_path = "data/goat.db";  // the study database (SQLite, WAL)
+  int dds_domain = -1;      // ≥ 0: `dds:<name>` agents are served by workers on this DDS domain
+  std::string dds_config;   // Cyclone DDS XML file ("": loopback only)
   std::vector<std::string> keys_set;     // the keys the config file gave (the rest are defaults)
   std::string log_level = "info";   // debug | info | warn | error | off
   std::string log_format = "text";  // text | json (one JSON object per line)

@@ -310,14 +310,14 @@ bool ValidUtf8(std::string_view s) {
 class WsConnection;
 
 struct Server::Impl {
-  explicit Impl(ServerConfig c)
+  Impl(ServerConfig c, AgentFactory agents)
       : config(std::move(c)), static_dir(FindStaticDir(config.static_dir)), acceptor(ioc) {
     lobby = std::make_unique<Lobby>(
         config,
         [this](std::function<void()> on_timer) -> std::shared_ptr<GameHost> {
           return std::make_shared<AsioHost>(ioc, std::move(on_timer));
         },
-        [] { return Clock::now(); }, &metrics);
+        [] { return Clock::now(); }, &metrics, std::move(agents));
     AddBuiltInRoutes();
   }
 
@@ -1092,7 +1092,8 @@ void Server::Impl::AddBuiltInRoutes() {
   });
 }
 
-Server::Server(ServerConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {}
+Server::Server(ServerConfig config, AgentFactory agents)
+    : impl_(std::make_unique<Impl>(std::move(config), std::move(agents))) {}
 
 Server::~Server() {
   if (!impl_->threads.empty()) impl_->Shutdown();

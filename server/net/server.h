@@ -10,6 +10,7 @@
 
 #include "server/core/config.h"
 #include "server/core/http.h"
+#include "server/core/lobby.h"
 #include "server/core/metrics.h"
 
 namespace goat::server {
@@ -18,7 +19,8 @@ class Lobby;
 
 class Server {
  public:
-  explicit Server(ServerConfig config);
+  // agents: how the lobby builds AI seats (default: the registry's, embedded).
+  explicit Server(ServerConfig config, AgentFactory agents = EmbeddedAgentFactory());
   ~Server();
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;

@@ -258,6 +258,21 @@ bool StudyService::EnsurePlan(Db& db, const StudyConfig& c, const std::string& p
   return true;
 }
 
+void StudyService::Advance(Db& db, const StudyConfig& c, const std::string& participant, const std::string& stage,
+                           int round) {
+  auto [next, next_round] = Next(c, stage, round);
+  // The assignment is made when the participant first reaches the main rounds.
+  if (next == "round" && next_round == 1 && !EnsurePlan(db, c, participant)) {
+    EndParticipant(db, participant, "ended", "full", CodeFor(c, "technical_problem"));
+    return;
+  }
+  if (next == "done") {
+    EndParticipant(db, participant, "completed", "complete", CodeFor(c, "complete"));
+    return;
+  }
+  SetStage(db, participant, next, next_round, 1);
+}
+
 void StudyService::Interrupted(Db& db, const StudyConfig& c, const std::string& participant, int round, int attempt) {
   const std::string stage = round == 0 ? "practice" : "round";
   if (c.on_interrupt == "end_study" && round > 0) {
@@ -274,16 +289,7 @@ void StudyService::Interrupted(Db& db, const StudyConfig& c, const std::string& 
     Stmt x(db, "UPDATE participants SET exclusion = COALESCE(exclusion || '; ', '') || ? WHERE id = ?");
     x.Bind(1, "round " + std::to_string(round) + " missing (interrupted)").Bind(2, participant).Run();
   }
-  auto [next, next_round] = Next(c, stage, round);
-  if (next == "round" && next_round == 1 && !EnsurePlan(db, c, participant)) {
-    EndParticipant(db, participant, "ended", "full", CodeFor(c, "technical_problem"));
-    return;
-  }
-  if (next == "done") {
-    EndParticipant(db, participant, "completed", "complete", CodeFor(c, "complete"));
-    return;
-  }
-  SetStage(db, participant, next, next_round, 1);
+  Advance(db, c, participant, stage, round);
 }
 
 void StudyService::FinishTrial(Db& db, const StudyConfig& c, const std::string& participant, const std::string& trial,
@@ -311,16 +317,7 @@ void StudyService::FinishTrial(Db& db, const StudyConfig& c, const std::string& 
       return;
     }
   }
-  auto [next, next_round] = Next(c, stage, round);
-  if (next == "round" && next_round == 1 && !EnsurePlan(db, c, participant)) {
-    EndParticipant(db, participant, "ended", "full", CodeFor(c, "technical_problem"));
-    return;
-  }
-  if (next == "done") {
-    EndParticipant(db, participant, "completed", "complete", CodeFor(c, "complete"));
-    return;
-  }
-  SetStage(db, participant, next, next_round, 1);
+  Advance(db, c, participant, stage, round);
 }
 
 void StudyService::Recover() {
@@ -616,8 +613,7 @@ HttpResponse StudyService::Consent(const HttpRequest& req) {
     }
     Stmt u(db, "UPDATE participants SET consented_at = ? WHERE id = ?");
     u.Bind(1, store::IsoNow()).Bind(2, p->id).Run();
-    auto [next, round] = Next(c, "consent", 0);
-    SetStage(db, p->id, next, round, 1);
+    Advance(db, c, p->id, "consent", 0);
   });
   return HttpResponse::Json(200, json{{"ok", true}}.dump());
 }
@@ -678,16 +674,7 @@ HttpResponse StudyService::Answers(const HttpRequest& req) {
           x.Bind(1, p->id).Run();
         }
     }
-    auto [next, round] = Next(c, page, p->round);
-    if (next == "round" && round == 1 && !EnsurePlan(db, c, p->id)) {
-      EndParticipant(db, p->id, "ended", "full", CodeFor(c, "technical_problem"));
-      return;
-    }
-    if (next == "done") {
-      EndParticipant(db, p->id, "completed", "complete", CodeFor(c, "complete"));
-      return;
-    }
-    SetStage(db, p->id, next, round, 1);
+    Advance(db, c, p->id, page, p->round);
   });
   return HttpResponse::Json(200, reply.dump());
 }

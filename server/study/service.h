@@ -67,6 +67,9 @@ class StudyService {
   // In the writer's transaction: moves the participant to (stage, round) and logs the change.
   static void SetStage(store::Db& db, const std::string& participant, const std::string& stage, int round,
                        int attempt);
+  // In the writer's transaction: the participant moves on from (stage, round): the next stage,
+  // the plan on entering the main rounds, the completion at the end.
+  void Advance(store::Db& db, const StudyConfig& c, const std::string& participant, const std::string& stage, int round);
   // In the writer's transaction: the plan (assignment made now if there is none yet).
   bool EnsurePlan(store::Db& db, const StudyConfig& c, const std::string& participant);
   // Writer transaction at a trial's end: its status and the participant's next stage.

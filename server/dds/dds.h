@@ -1,0 +1,126 @@
+// Remote agents over Cyclone DDS (issue 18; Debian cyclonedds-dev, types from goat_dds.idl by
+// idlc). Depends on the engine and the agents only — not on server/core and not on training; the
+// CLI wires it into the server (a SeatAgent adapter) and runs `goat worker`.
+//
+// - Domain: one DDS participant on a domain id with the given configuration (by default
+//   loopback only: no multicast, peer 127.0.0.1), and the three topics.
+// - AgentClient (server side): publishes one AgentRequest per tick and seat, collects the
+//   replies on its own thread; Poll() says whether the reply for a request has come. Workers are
+//   known from their heartbeats.
+// - AgentWorker (`goat worker`): serves the requests for the agents it runs (one agent instance
+//   per game and seat, reset at seq 0), ignores and counts malformed ones, sends a heartbeat a
+//   second.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace goat::dds {
+
+// The Cyclone DDS configuration of one machine: loopback only, no multicast (as
+// ../shared/config/cyclonedds-loopback.xml).
+std::string LoopbackConfig();
+// Steady clock, microseconds (the deadline's clock; the server and its workers on one machine
+// share it; across machines only the server compares against it).
+int64_t NowUs();
+
+class Domain {
+ public:
+  // config: Cyclone DDS XML; "" uses LoopbackConfig(). Throws InputError if DDS cannot start.
+  explicit Domain(int domain_id, const std::string& config = "");
+  ~Domain();
+  Domain(const Domain&) = delete;
+  Domain& operator=(const Domain&) = delete;
+  int domain_id() const { return domain_id_; }
+  int32_t participant() const { return participant_; }
+  int32_t request_topic() const { return request_topic_; }
+  int32_t reply_topic() const { return reply_topic_; }
+  int32_t heartbeat_topic() const { return heartbeat_topic_; }
+
+ private:
+  int domain_id_;
+  int32_t domain_ = 0, participant_ = 0, request_topic_ = 0, reply_topic_ = 0, heartbeat_topic_ = 0;
+};
+
+struct Reply {
+  int action = 4;
+  double log_prob = 0;
+  double latency_us = 0;
+  std::string worker;
+  int64_t round_trip_us = 0;
+};
+
+class AgentClient {
+ public:
+  explicit AgentClient(Domain& domain);
+  ~AgentClient();
+  AgentClient(const AgentClient&) = delete;
+  AgentClient& operator=(const AgentClient&) = delete;
+  // Publishes a request; returns its seq (per game and seat, from 0).
+  uint64_t Request(const std::string& game_id, int seat, uint64_t seq, const std::string& agent,
+                   const std::string& layout, bool old_dynamics, const std::string& state_json, int64_t deadline_us);
+  // The reply to (game, seat, seq) once it has come (taken: a second call gives nullopt).
+  std::optional<Reply> Poll(const std::string& game_id, int seat, uint64_t seq);
+  // Forget a game's pending replies (its end).
+  void Forget(const std::string& game_id);
+  // Workers heard from within the last `within_ms`, and the agents they run.
+  std::map<std::string, std::vector<std::string>> Workers(int within_ms = 3000) const;
+  bool Served(const std::string& agent, int within_ms = 3000) const;
+  uint64_t malformed() const { return malformed_.load(); }
+  uint64_t late_replies() const { return late_.load(); }
+
+ private:
+  void Loop();
+  Domain& domain_;
+  int32_t writer_ = 0, reply_reader_ = 0, heartbeat_reader_ = 0, waitset_ = 0, guard_ = 0;
+  mutable std::mutex mu_;
+  struct Pending {
+    uint64_t seq = 0;
+    int64_t sent_us = 0;
+    std::optional<Reply> reply;
+  };
+  std::map<std::pair<std::string, int>, Pending> pending_;
+  std::map<std::string, std::pair<int64_t, std::vector<std::string>>> workers_;
+  std::atomic<bool> stop_{false};
+  std::atomic<uint64_t> malformed_{0}, late_{0};
+  std::thread thread_;
+};
+
+struct WorkerStats {
+  uint64_t served = 0, malformed = 0, ignored = 0;
+};
+
+class AgentWorker {
+ public:
+  // agents: registry names (what `dds:<name>` asks for); each is built once to check it.
+  AgentWorker(Domain& domain, std::string name, std::vector<std::string> agents);
+  ~AgentWorker();
+  AgentWorker(const AgentWorker&) = delete;
+  AgentWorker& operator=(const AgentWorker&) = delete;
+  // Serves until Stop() (from any thread).
+  void Run();
+  void Stop() { stop_ = true; }
+  WorkerStats stats() const;
+  const std::string& name() const { return name_; }
+
+ private:
+  void Heartbeat();
+  Domain& domain_;
+  std::string name_;
+  std::vector<std::string> agents_;
+  int32_t request_reader_ = 0, reply_writer_ = 0, heartbeat_writer_ = 0;
+  std::atomic<bool> stop_{false};
+  std::atomic<uint64_t> served_{0}, malformed_{0}, ignored_{0};
+  struct Seat;
+  std::map<std::pair<std::string, int>, std::unique_ptr<Seat>> seats_;
+};
+
+}  // namespace goat::dds
