@@ -19,6 +19,7 @@ goat_add_executable(goat_cli
     cmd_render.cc
     cmd_bench_server.cc
     cmd_bench_study.cc
+    cmd_bench_dds.cc
     cmd_train.cc
     cmd_train_pop.cc
     cmd_train_coop.cc

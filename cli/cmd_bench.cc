@@ -180,16 +180,21 @@ Runner RegisterBench(CLI::App& app) {
   RegisterBenchServer(*sub, server_runner);
   std::function<int()> study_runner;
   RegisterBenchStudy(*sub, study_runner);
+  std::function<int()> dds_runner;
+  RegisterBenchDds(*sub, dds_runner);
   std::function<int()> train_runner;
   RegisterBenchTrain(*sub, train_runner);
   std::function<int()> startup_runner;
   RegisterBenchStartup(*sub, startup_runner);
   CLI::App* server = sub->get_subcommand("server");
   CLI::App* study = sub->get_subcommand("study");
+  CLI::App* dds = sub->get_subcommand("dds");
   CLI::App* train = sub->get_subcommand("train");
   CLI::App* startup = sub->get_subcommand("startup");
-  return [args, env, server, study, train, startup, nn_runner, server_runner, study_runner, train_runner, startup_runner] {
+  return [args, env, server, study, dds, train, startup, nn_runner, server_runner, study_runner, dds_runner, train_runner,
+          startup_runner] {
     if (env->parsed()) return RunBenchEnv(*args);
+    if (dds->parsed()) return dds_runner();
     if (study->parsed()) return study_runner();
     if (train->parsed()) return train_runner();
     if (startup->parsed()) return startup_runner();

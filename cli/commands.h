@@ -23,6 +23,7 @@ nlohmann::json PlotRunDirectory(const std::string& run, const std::string& out_p
 void RegisterBenchNn(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchServer(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchStudy(CLI::App& bench, std::function<int()>& runner);
+void RegisterBenchDds(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner);
 void RegisterBenchStartup(CLI::App& bench, std::function<int()>& runner);
 Runner RegisterAgents(CLI::App& app);

@@ -150,6 +150,21 @@ std::optional<Reply> AgentClient::Poll(const std::string& game_id, int seat, uin
   return r;
 }
 
+std::optional<Reply> AgentClient::Wait(const std::string& game_id, int seat, uint64_t seq, int64_t timeout_us) {
+  std::unique_lock<std::mutex> lock(mu_);
+  const auto key = std::make_pair(game_id, seat);
+  cv_.wait_for(lock, std::chrono::microseconds(timeout_us), [&] {
+    auto it = pending_.find(key);
+    return it != pending_.end() && it->second.seq == seq && it->second.reply.has_value();
+  });
+  auto it = pending_.find(key);
+  if (it == pending_.end() || it->second.seq != seq || !it->second.reply) return std::nullopt;
+  std::optional<Reply> r = std::move(it->second.reply);
+  it->second.reply.reset();
+  it->second.seq = ~uint64_t{0};
+  return r;
+}
+
 void AgentClient::Forget(const std::string& game_id) {
   std::lock_guard<std::mutex> lock(mu_);
   for (auto it = pending_.begin(); it != pending_.end();) it = it->first.first == game_id ? pending_.erase(it) : std::next(it);
@@ -208,6 +223,7 @@ void AgentClient::Loop() {
         }
       }
       dds_return_loan(reply_reader_, samples, n);
+      cv_.notify_all();
     }
     for (;;) {
       std::fill(samples, samples + kMax, nullptr);

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <atomic>
+#include <condition_variable>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -69,6 +70,8 @@ class AgentClient {
                    const std::string& layout, bool old_dynamics, const std::string& state_json, int64_t deadline_us);
   // The reply to (game, seat, seq) once it has come (taken: a second call gives nullopt).
   std::optional<Reply> Poll(const std::string& game_id, int seat, uint64_t seq);
+  // Poll, waiting up to `timeout_us` for the reply (woken when it comes).
+  std::optional<Reply> Wait(const std::string& game_id, int seat, uint64_t seq, int64_t timeout_us);
   // Forget a game's pending replies (its end).
   void Forget(const std::string& game_id);
   // Workers heard from within the last `within_ms`, and the agents they run.
@@ -82,6 +85,7 @@ class AgentClient {
   Domain& domain_;
   int32_t writer_ = 0, reply_reader_ = 0, heartbeat_reader_ = 0, waitset_ = 0, guard_ = 0;
   mutable std::mutex mu_;
+  std::condition_variable cv_;
   struct Pending {
     uint64_t seq = 0;
     int64_t sent_us = 0;
