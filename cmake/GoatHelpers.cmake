@@ -67,7 +67,7 @@ endfunction()
 
 # goat_add_test(NAME SOURCES ... [DEPS ...] [LABELS ...] [TIMEOUT s])
 function(goat_add_test name)
-  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;DEPS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK" "SOURCES;DEPS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE GOAT_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"
@@ -77,6 +77,11 @@ function(goat_add_test name)
     set(ARG_TIMEOUT 600)
   endif()
   # One ctest entry per test case, so a failure names its case and ctest can run them in parallel.
-  gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
-                       DISCOVERY_TIMEOUT 60)
+  if(ARG_RESOURCE_LOCK)
+    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
+                         RESOURCE_LOCK ${ARG_RESOURCE_LOCK} DISCOVERY_TIMEOUT 60)
+  else()
+    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
+                         DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()

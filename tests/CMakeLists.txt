@@ -118,11 +118,14 @@ add_test(NAME e2e_browser_study
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/run_e2e_study.sh $<TARGET_FILE:goat_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/e2e_study)
 set_tests_properties(e2e_browser_study PROPERTIES TIMEOUT 300 LABELS "e2e" RUN_SERIAL TRUE)
+# DDS tests take their domain ids from their process ids; the lock keeps two of them from ever
+# running at once (and so from meeting on one domain).
 goat_add_test(dds_tests
   SOURCES dds/dds_test.cc
   DEPS goat_cli_dds goat_server_dds goat_server_core
-  LABELS "unit;net")
+  LABELS "unit;net"
+  RESOURCE_LOCK dds)
 target_link_libraries(dds_tests PRIVATE goat_dds_gen)
 add_test(NAME cli_dds_remote_agent
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/dds_cli_test.sh $<TARGET_FILE:goat_cli>)
-set_tests_properties(cli_dds_remote_agent PROPERTIES TIMEOUT 120 LABELS "unit;cli;net")
+set_tests_properties(cli_dds_remote_agent PROPERTIES TIMEOUT 120 LABELS "unit;cli;net" RESOURCE_LOCK dds)
