@@ -605,9 +605,12 @@ void Game::End(const std::string& reason) {
 void Game::OnClientEvent(const Viewer* viewer, const std::string& kind, const std::string& detail_json) {
   const ViewerEntry* v = FindViewer(viewer);
   if (!v || v->seats.empty() || !config_.recorder || phase_ == Phase::kOver) return;
+  // Bounded: at most 500 events a game, details of at most 256 characters.
+  if (++client_events_ > 500) return;
+  const std::string& detail = detail_json.size() > 256 ? std::string() : detail_json;
   config_.recorder->Event("client_" + kind, "{\"t\":" + std::to_string(state_.timestep) + ",\"seat\":" +
                                                 std::to_string(v->seats.front()) +
-                                                (detail_json.empty() ? "" : ",\"detail\":" + detail_json) + "}");
+                                                (detail.empty() ? "" : ",\"detail\":" + detail) + "}");
 }
 
 void Game::Pause(TimePoint now) {
@@ -615,7 +618,10 @@ void Game::Pause(TimePoint now) {
   paused_ = true;
   ++pauses_;
   pause_started_ = now;
-  pause_deadline_ = now + std::chrono::milliseconds(config_.pause_grace_ms);
+  // Pauses of one game share a budget of twice the grace period: dropping and rejoining again
+  // and again cannot hold a game (and its slot) for ever.
+  const double left = std::max(0.0, 2.0 * config_.pause_grace_ms - total_pause_ms_);
+  pause_deadline_ = now + std::chrono::milliseconds(static_cast<int64_t>(std::min<double>(config_.pause_grace_ms, left)));
   grace_until_.reset();
   store_wait_.reset();
   log::Info("game_paused", {{"game", config_.id}, {"t", state_.timestep}, {"grace_ms", config_.pause_grace_ms}});

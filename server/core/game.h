@@ -73,7 +73,8 @@ struct GameConfig {
   // A game still waiting for a player at this time ends with reason "expired".
   std::optional<TimePoint> join_deadline;
   // > 0: a keyed human seat whose connection drops pauses the game this long (then it ends
-  // "interrupted"); 0: a dropped player ends the game.
+  // "interrupted"; all pauses of a game together at most twice this); 0: a dropped player ends
+  // the game.
   int pause_grace_ms = 0;
   // A study's game: game_start names no agent and no seed.
   bool masked = false;
@@ -223,6 +224,7 @@ class Game {
   bool paused_ = false;
   int pauses_ = 0;
   double total_pause_ms_ = 0;
+  int client_events_ = 0;
   TimePoint pause_started_{}, pause_deadline_{}, resume_at_{};
   int store_waits_ = 0;   // ticks held back until the recorder's steps were durable
 };

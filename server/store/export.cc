@@ -215,7 +215,12 @@ ExportSummary ExportStudy(Db& db, const ExportOptions& o) {
     Stmt a(db, "SELECT a.participant_id, a.page, a.question_id, a.value, a.answered_at FROM answers a JOIN participants p "
                "ON p.id = a.participant_id WHERE p.study_id = ? AND " + who + " ORDER BY a.participant_id, a.answered_at");
     a.Bind(1, o.study);
-    while (a.Step()) CsvRow(ac, {a.Text(0), a.Text(1), a.Text(2), a.Text(3), a.Text(4)});
+    // Free text from participants: a cell a spreadsheet would run as a formula is quoted with '.
+    auto text = [](std::string v) {
+      if (!v.empty() && std::string("=+-@\t\r").find(v[0]) != std::string::npos) v.insert(0, 1, '\'');
+      return v;
+    };
+    while (a.Step()) CsvRow(ac, {a.Text(0), a.Text(1), a.Text(2), text(a.Text(3)), a.Text(4)});
     if (o.include_prolific_ids) {
       auto bc = Open(o, "bonus.csv", &s);
       CsvRow(bc, {"prolific_pid", "participant_id", "total_score"});

@@ -192,6 +192,7 @@ void Store::Loop() {
       cv_.wait(lock, [&] { return stop_ || !queue_.empty(); });
       if (queue_.empty() && stop_) return;
       batch.swap(queue_);
+      busy_ = true;  // Flush() must not see an idle store while this batch waits for an end item
       // A trial's final step waits (briefly) for the end item that follows it, so the trial is
       // complete in the transaction that commits its last step.
       auto open_ends = [&] {
@@ -297,7 +298,9 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
 
   void Event(const std::string& kind, const std::string& detail) override {
     store_.Write([trial = trial_, participant = participant_, kind, detail, at = IsoNow()](Db& db) {
-      Stmt e(db, "INSERT INTO events(participant_id, trial_id, kind, detail, at) VALUES(?, ?, ?, ?, ?)");
+      // Not for a trial deleted meanwhile (a withdrawal asking for deletion).
+      Stmt e(db, "INSERT INTO events(participant_id, trial_id, kind, detail, at) SELECT ?1, ?2, ?3, ?4, ?5 "
+                 "WHERE EXISTS (SELECT 1 FROM trials WHERE id = ?2)");
       e.Bind(1, participant).Bind(2, trial).Bind(3, kind).Bind(4, detail).Bind(5, at).Run();
     });
   }

@@ -1,6 +1,7 @@
 #include "server/study/service.h"
 
 #include <chrono>
+#include <thread>
 
 #include "game/check.h"
 #include "game/rng.h"
@@ -199,6 +200,12 @@ const StudyConfig* StudyService::Study(const std::string& id) const {
   return nullptr;
 }
 
+bool StudyService::StillAt(Db& db, const Row& p) {
+  Stmt q(db, "SELECT status = 'active' AND stage = ? AND round = ? AND attempt = ? AND quiz_attempts = ? FROM participants WHERE id = ?");
+  q.Bind(1, p.stage).Bind(2, p.round).Bind(3, p.attempt).Bind(4, p.quiz_attempts).Bind(5, p.id);
+  return q.Step() && q.Int(0) != 0;
+}
+
 void StudyService::SetStage(Db& db, const std::string& participant, const std::string& stage, int round, int attempt) {
   Stmt u(db, "UPDATE participants SET stage = ?, round = ?, attempt = ?, last_activity_ms = ? WHERE id = ?");
   u.Bind(1, stage).Bind(2, round).Bind(3, attempt).Bind(4, NowMs()).Bind(5, participant).Run();
@@ -248,7 +255,7 @@ bool StudyService::EnsurePlan(Db& db, const StudyConfig& c, const std::string& p
   BalanceCounts counts;
   Stmt q(db,
          "SELECT plan FROM participants WHERE study_id = ? AND plan IS NOT NULL AND is_test = 0 AND "
-         "(status = 'completed' OR (status = 'active' AND last_activity_ms >= ?))");
+         "exclusion IS NULL AND (status = 'completed' OR (status = 'active' AND last_activity_ms >= ?))");
   q.Bind(1, c.id).Bind(2, NowMs() - options_.active_window_ms);
   while (q.Step()) counts.Add(Plan::FromJson(json::parse(q.Text(0))));
   auto plan = Assign(c, counts, participant);
@@ -598,13 +605,20 @@ HttpResponse StudyService::Consent(const HttpRequest& req) {
   HttpResponse error;
   auto p = Authenticate(req, &error, true);
   if (!p) return error;
-  const StudyConfig& c = *Study(p->study_id);
+  const StudyConfig* found_study = Study(p->study_id);
+  if (!found_study) return JsonError(410, "this study is no longer running");
+  const StudyConfig& c = *found_study;
   json body = json::parse(req.body, nullptr, false);
   if (!body.is_object() || body.size() != 1 || !body.contains("agree") || !body["agree"].is_boolean())
     return JsonError(400, "body: exactly {\"agree\": true|false}");
   if (p->status != "active" || p->stage != "consent") return JsonError(409, "not at the consent page");
   const bool agree = body["agree"].get<bool>();
+  bool moved = false;
   store_.WriteSync([&](Db& db) {
+    if (!StillAt(db, *p)) {
+      moved = true;  // a parallel request got there first
+      return;
+    }
     Stmt a(db, "INSERT OR REPLACE INTO answers(participant_id, page, question_id, value, answered_at) VALUES(?, 'consent', 'agree', ?, ?)");
     a.Bind(1, p->id).Bind(2, agree ? "true" : "false").Bind(3, store::IsoNow()).Run();
     if (!agree) {
@@ -615,6 +629,7 @@ HttpResponse StudyService::Consent(const HttpRequest& req) {
     u.Bind(1, store::IsoNow()).Bind(2, p->id).Run();
     Advance(db, c, p->id, "consent", 0);
   });
+  if (moved) return JsonError(409, "the page changed meanwhile; reload");
   return HttpResponse::Json(200, json{{"ok", true}}.dump());
 }
 
@@ -622,7 +637,9 @@ HttpResponse StudyService::Answers(const HttpRequest& req) {
   HttpResponse error;
   auto p = Authenticate(req, &error, true);
   if (!p) return error;
-  const StudyConfig& c = *Study(p->study_id);
+  const StudyConfig* found_study = Study(p->study_id);
+  if (!found_study) return JsonError(410, "this study is no longer running");
+  const StudyConfig& c = *found_study;
   json body = json::parse(req.body, nullptr, false);
   if (!body.is_object() || !body.contains("page") || !body["page"].is_string() || !body.contains("answers"))
     return JsonError(400, "body: {\"page\": STAGE, \"answers\": {...}}");
@@ -643,7 +660,12 @@ HttpResponse StudyService::Answers(const HttpRequest& req) {
   if (!problem.empty()) return JsonError(400, problem);
   json reply = {{"ok", true}};
   const std::string page_key = page == "post_round" ? "post_round_" + std::to_string(p->round) : page;
+  bool moved = false;
   store_.WriteSync([&](Db& db) {
+    if (!StillAt(db, *p)) {
+      moved = true;  // a parallel request got there first (e.g. the same quiz sent twice)
+      return;
+    }
     for (const auto& [id, value] : values) {
       Stmt a(db, "INSERT OR REPLACE INTO answers(participant_id, page, question_id, value, answered_at) VALUES(?, ?, ?, ?, ?)");
       a.Bind(1, p->id).Bind(2, page == "quiz" ? "quiz_" + std::to_string(p->quiz_attempts + 1) : page_key).Bind(3, id)
@@ -676,6 +698,7 @@ HttpResponse StudyService::Answers(const HttpRequest& req) {
     }
     Advance(db, c, p->id, page, p->round);
   });
+  if (moved) return JsonError(409, "the page changed meanwhile; reload");
   return HttpResponse::Json(200, reply.dump());
 }
 
@@ -683,7 +706,9 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
   HttpResponse error;
   auto p = Authenticate(req, &error, true);
   if (!p) return error;
-  const StudyConfig& c = *Study(p->study_id);
+  const StudyConfig* found_study = Study(p->study_id);
+  if (!found_study) return JsonError(410, "this study is no longer running");
+  const StudyConfig& c = *found_study;
   if (!req.body.empty() && req.body != "{}") return JsonError(400, "body: {} (the server decides the round)");
   if (p->status != "active" || (p->stage != "practice" && p->stage != "round"))
     return JsonError(409, "no round to play now");
@@ -730,7 +755,14 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
   const uint64_t seed = GameSeed(c, p->id, p->round, p->attempt);
   const std::string trial = "t" + RandomHex128();
   const std::string key = RandomHex128();
+  bool moved = false;
   store_.WriteSync([&](Db& db) {
+    // Only while the participant is still at this round's attempt: a round that just ended (its
+    // end is committed before this, the writer being FIFO) or a withdrawal starts nothing.
+    if (!StillAt(db, *p)) {
+      moved = true;
+      return;
+    }
     Stmt t(db,
            "INSERT INTO trials(id, study_id, participant_id, round, kind, attempt, layout, old_dynamics, horizon, "
            "tick_ms, human_seat, agent_type, agent, agent_seed, game_seed, position, plan_row, status, started_at, meta) "
@@ -745,6 +777,7 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
                       .dump())
         .Run();
   });
+  if (moved) return JsonError(409, "this round has ended; reload");
   GameSpec spec;
   spec.layout = r.layout;
   spec.old_dynamics = old;
@@ -808,7 +841,11 @@ HttpResponse StudyService::Withdraw(const HttpRequest& req) {
     auto it = live_.find(p->id);
     if (it != live_.end()) live = it->second.live.lock();
   }
-  if (live) lobby_.Run(live, [](Game& g) { g.End("withdrawn"); });
+  if (live) {
+    lobby_.Run(live, [](Game& g) { g.End("withdrawn"); });
+    // The round's end (queued on the game's context) is recorded before the deletion below.
+    for (int i = 0; i < 200 && !live->over; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   store_.Flush();
   store_.WriteSync([&](Db& db) {
     EndParticipant(db, p->id, "withdrawn", "withdrawn", "");
@@ -844,7 +881,9 @@ HttpResponse StudyService::Completion(const HttpRequest& req) {
   HttpResponse error;
   auto p = Authenticate(req, &error, false);
   if (!p) return error;
-  const StudyConfig& c = *Study(p->study_id);
+  const StudyConfig* found_study = Study(p->study_id);
+  if (!found_study) return JsonError(410, "this study is no longer running");
+  const StudyConfig& c = *found_study;
   if (p->status != "completed" || p->completion_code.empty()) return JsonError(409, "the study is not complete yet");
   return HttpResponse::Json(200, json{{"code", p->completion_code}, {"redirect_url", c.prolific.redirect_base + p->completion_code}}.dump());
 }

@@ -65,6 +65,9 @@ class StudyService {
   // The stage after `stage` (round k → post_round k / round k+1 / final / done).
   static std::pair<std::string, int> Next(const StudyConfig& c, const std::string& stage, int round);
   // In the writer's transaction: moves the participant to (stage, round) and logs the change.
+  // In the writer's transaction: the participant is still where `p` was read (status, stage,
+  // round, attempt, quiz attempts); false when a parallel request moved them on.
+  static bool StillAt(store::Db& db, const Row& p);
   static void SetStage(store::Db& db, const std::string& participant, const std::string& stage, int round,
                        int attempt);
   // In the writer's transaction: the participant moves on from (stage, round): the next stage,

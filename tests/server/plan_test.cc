@@ -51,7 +51,9 @@ class SlowRecorder : public Recorder {
     reason = r;
     done();
   }
+  void Event(const std::string& kind, const std::string& detail) override { events.emplace_back(kind, detail); }
   std::vector<json> records;
+  std::vector<std::pair<std::string, std::string>> events;
   int queued = 0, durable = 0;
   std::string reason;
 };
@@ -199,6 +201,42 @@ TEST(ServerPlan, APauseThatOutlastsTheGraceInterruptsTheGame) {
   EXPECT_TRUE(g.game->over());
   EXPECT_EQ(g.game->over_reason(), "interrupted");
   EXPECT_EQ(rec->reason, "interrupted");
+}
+
+TEST(ServerPlan, PausesShareABudgetOfTwiceTheGrace) {
+  auto rec = std::make_shared<SlowRecorder>();
+  rec->durable = 1000;
+  PlanGame g(rec, 1000);
+  auto me = std::make_shared<FakeConn>();
+  ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+  g.game->Start(g.t0);
+  int at = 100;
+  for (int k = 0; k < 2; ++k) {  // drop, come back after 900 ms: twice
+    g.game->RemoveViewer(me.get(), false, g.T(at));
+    EXPECT_EQ(*g.game->NextWake(), g.T(at + 1000));
+    me = std::make_shared<FakeConn>();
+    ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+    g.game->Start(g.T(at + 900));
+    at += 5000;
+  }
+  // 1800 ms of the 2000-ms budget are used: the third pause lasts at most 200 ms.
+  g.game->RemoveViewer(me.get(), false, g.T(at));
+  EXPECT_EQ(*g.game->NextWake(), g.T(at + 200));
+  g.game->OnWake(g.T(at + 200));
+  EXPECT_EQ(g.game->over_reason(), "interrupted");
+  EXPECT_EQ(rec->events.size(), 5u);  // pause, resume, pause, resume, pause
+}
+
+TEST(ServerPlan, ClientEventsAreBoundedPerGame) {
+  auto rec = std::make_shared<SlowRecorder>();
+  PlanGame g(rec);
+  auto me = std::make_shared<FakeConn>();
+  ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+  g.game->Start(g.t0);
+  for (int i = 0; i < 600; ++i) g.game->OnClientEvent(me.get(), "blur", i == 0 ? std::string(300, 'x') : "");
+  EXPECT_EQ(rec->events.size(), 500u);
+  EXPECT_EQ(rec->events[0].first, "client_blur");
+  EXPECT_EQ(rec->events[0].second.find("xxx"), std::string::npos);  // an oversized detail is left out
 }
 
 TEST(ServerPlan, ASecondConnectionWithTheKeyTakesTheSeatOver) {

@@ -280,6 +280,42 @@ TEST(StudyFlow, ALinkWithoutProlificIdsGetsAGeneratedIdAndTheConditionIsNeverRed
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE kind = 'main'"), 1);
 }
 
+TEST(StudyFlow, ParallelAnswersCannotMultiplyQuizAttempts) {
+  Deployment d("parallel");
+  SimParticipant p("127.0.0.1", d.port, "flow");
+  p.Enter("PROLIFIC_PID=par&STUDY_ID=S1&SESSION_ID=a");
+  json s = p.Get();
+  while (s["stage"] != "quiz") {
+    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
+    else p.AnswerPage(d.config, s);
+    s = p.Get();
+  }
+  // Eight wrong answers at once: one attempt counts, the others find the page changed.
+  std::vector<std::thread> threads;
+  std::atomic<int> ok{0}, conflict{0};
+  for (int i = 0; i < 8; ++i)
+    threads.emplace_back([&] {
+      const int status = p.Post("/api/participant/answers", {{"page", "quiz"}, {"answers", {{"q1", "a"}}}}).status;
+      (status == 200 ? ok : conflict)++;
+    });
+  for (auto& t : threads) t.join();
+  // Requests read together conflict; one that arrives after an attempt was counted is a real
+  // second attempt. Either way every counted attempt had its own reply, and never more than the
+  // two the study allows.
+  EXPECT_EQ(ok.load() + conflict.load(), 8);
+  EXPECT_GE(ok.load(), 1);
+  EXPECT_LE(ok.load(), 2);
+  EXPECT_EQ(d.Count("SELECT quiz_attempts FROM participants"), ok.load());
+  s = p.Get();
+  if (ok.load() == 1) {
+    EXPECT_EQ(s["stage"], "quiz");  // a second attempt is still open
+    EXPECT_EQ(s["quiz_attempt"], 2);
+  } else {
+    EXPECT_EQ(s["stage"], "ended");
+    EXPECT_EQ(s["outcome"], "failed_quiz");
+  }
+}
+
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
   Deployment d("resume", 10);
   SimParticipant p("127.0.0.1", d.port, "flow");
