@@ -1,7 +1,8 @@
-# The CLI's joint between the server and Cyclone DDS (remote agents), a library for the tests.
+# The CLI's joints between Cyclone DDS and the server (remote agents) and the trainer (remote
+# rollouts), a library for the tests.
 goat_add_library(goat_cli_dds
-  SOURCES dds_wiring.cc
-  DEPS goat_server_core goat_server_dds)
+  SOURCES dds_wiring.cc dds_rollouts.cc
+  DEPS goat_server_core goat_server_dds goat_training)
 
 # The single `goat` binary.
 goat_add_executable(goat_cli

@@ -80,4 +80,5 @@ endif()
 goat_add_library(goat_server_dds
   SOURCES
     dds/dds.cc
+    dds/rollout.cc
   DEPS goat_agents goat_game goat_dds_gen CycloneDDS::ddsc Threads::Threads)

@@ -121,8 +121,8 @@ set_tests_properties(e2e_browser_study PROPERTIES TIMEOUT 300 LABELS "e2e" RUN_S
 # DDS tests take their domain ids from their process ids; the lock keeps two of them from ever
 # running at once (and so from meeting on one domain).
 goat_add_test(dds_tests
-  SOURCES dds/dds_test.cc
-  DEPS goat_cli_dds goat_server_dds goat_server_core
+  SOURCES dds/dds_test.cc dds/dds_rollout_test.cc
+  DEPS goat_cli_dds goat_server_dds goat_server_core goat_training
   LABELS "unit;net"
   RESOURCE_LOCK dds)
 target_link_libraries(dds_tests PRIVATE goat_dds_gen)

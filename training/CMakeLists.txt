@@ -6,6 +6,7 @@ goat_add_library(goat_training
     buffer.cc
     partners.cc
     rollout.cc
+    shards.cc
     mappo.cc
     trainer.cc
     evaluation.cc

@@ -69,6 +69,8 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.episode_length = static_cast<int>(integer(k, v, 1, 100000));
     } else if (k == "old_dynamics") {
       c.old_dynamics = boolean(k, v);
+    } else if (k == "rollout_shards") {
+      c.rollout_shards = static_cast<int>(integer(k, v, 0, 100000));
     } else if (k == "random_start") {
       c.random_start = boolean(k, v);
     } else if (k == "placement_bonus") {
@@ -137,6 +139,8 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       Fail(source, k, "unknown key");
     }
   }
+  if (c.rollout_shards > 0 && c.envs % c.rollout_shards != 0)
+    Fail(source, "rollout_shards", "must divide envs (" + std::to_string(c.envs) + ")");
   if (c.episode_length % c.chunk_length != 0)
     Fail(source, "chunk_length", "must divide episode_length (" + std::to_string(c.episode_length) + ")");
   return c;
@@ -196,6 +200,7 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"eval_episodes", c.eval_episodes},
             {"threads", c.threads}};
   if (c.entropy_final) j["entropy_final"] = *c.entropy_final;
+  if (c.rollout_shards > 0) j["rollout_shards"] = c.rollout_shards;
   return j.dump(2);
 }
 

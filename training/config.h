@@ -43,6 +43,11 @@ struct TrainConfig {
   // Pool training (§2.1.1): the critic sees each seat's policy id as a constant plane ((k+1)/n for
   // pool member k of n, −1 for the learner): 54 input planes instead of 52.
   bool policy_id_planes = true;
+  // Rollouts in shards (issue 18): 0 = one rollout over all environments with the iteration's
+  // random stream (the default); K > 0 = K equal shards of environments, each with its own stream
+  // drawn from the iteration's, run in-process or on DDS workers (`--workers`) — the same K gives
+  // the same numbers wherever the shards run. K must divide envs.
+  int rollout_shards = 0;
   // Bookkeeping.
   int log_interval = 10;         // iterations
   int checkpoint_interval = 25;  // iterations

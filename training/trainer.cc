@@ -130,7 +130,23 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   const RolloutOptions ro = CurrentRolloutOptions(id_planes);
   st.shaping_factor = ro.shaping_factor;
   const LearnerNets nets = mappo_->nets();
-  last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
+  if (config_.rollout_shards > 0) {
+    CollectJob job;
+    job.policy_version = static_cast<uint64_t>(iteration_);
+    job.actor = &mappo_->actor();
+    job.critic = nets.critic;
+    job.partners = partners;
+    job.options = ro;
+    job.layout = &layout_;
+    job.horizon = config_.episode_length;
+    job.orders = SplitPlan(plan, config_.rollout_shards, rng);
+    if (!collector_ && !local_) local_ = std::make_unique<LocalCollector>(pool_.get());
+    std::vector<ShardOutput> outputs = (collector_ ? collector_ : local_.get())->Collect(job);
+    last_ = MergeShards(outputs, job.orders, &buffer_);
+    st.extra["rollout_shards"] = config_.rollout_shards;
+  } else {
+    last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
+  }
   TallyRollout(last_, st);
   st.inference_s = last_.inference_s;
   env_steps_ += last_.env_steps;

@@ -24,6 +24,7 @@
 #include "training/config.h"
 #include "training/mappo.h"
 #include "training/rollout.h"
+#include "training/shards.h"
 
 namespace goat::training {
 
@@ -81,6 +82,10 @@ class MappoTrainer : public Trainer {
   // changed, e.g. MEP's population-entropy bonus) and the iteration's stats (for extra figures).
   using BufferHook = std::function<void(TrajectoryBuffer&, IterationStats&)>;
   void set_before_update(BufferHook hook) { before_update_ = std::move(hook); }
+  // Where sharded rollouts (config rollout_shards > 0) run: null = in this process. The collector
+  // must outlive the trainer's iterations. Algorithms with rollouts of their own (CoMeDi, the GOAT
+  // partner's self-play) run those here.
+  void set_collector(RolloutCollector* collector) { collector_ = collector; }
 
  protected:
   // One iteration around a plan: rollout with the learner, advantages, update, counters.
@@ -109,6 +114,8 @@ class MappoTrainer : public Trainer {
   int64_t env_steps_ = 0;
   bool warned_precision_ = false;
   BufferHook before_update_;
+  RolloutCollector* collector_ = nullptr;
+  std::unique_ptr<LocalCollector> local_;
 };
 
 // The actor checkpoint config a MAPPO trainer builds for a layout.

@@ -21,10 +21,12 @@ namespace ov = goat::overcooked;
 
 namespace {
 
-constexpr int kProtocol = 1;
 constexpr const char* kRequestTopic = "goat_agent_request";
 constexpr const char* kReplyTopic = "goat_agent_reply";
 constexpr const char* kHeartbeatTopic = "goat_worker_heartbeat";
+constexpr const char* kWeightsTopic = "goat_policy_weights";
+constexpr const char* kOrderTopic = "goat_rollout_order";
+constexpr const char* kResultTopic = "goat_rollout_result";
 
 void Check(dds_return_t rc, const char* what) {
   if (rc < 0) throw InputError(std::string("Cyclone DDS: ") + what + ": " + dds_strretcode(rc));
@@ -77,6 +79,12 @@ Domain::Domain(int domain_id, const std::string& config) : domain_id_(domain_id)
   Check(reply_topic_, "create topic goat_agent_reply");
   heartbeat_topic_ = dds_create_topic(participant_, &goat_dds_WorkerHeartbeat_desc, kHeartbeatTopic, nullptr, nullptr);
   Check(heartbeat_topic_, "create topic goat_worker_heartbeat");
+  weights_topic_ = dds_create_topic(participant_, &goat_dds_PolicyWeights_desc, kWeightsTopic, nullptr, nullptr);
+  Check(weights_topic_, "create topic goat_policy_weights");
+  order_topic_ = dds_create_topic(participant_, &goat_dds_RolloutOrder_desc, kOrderTopic, nullptr, nullptr);
+  Check(order_topic_, "create topic goat_rollout_order");
+  result_topic_ = dds_create_topic(participant_, &goat_dds_RolloutResult_desc, kResultTopic, nullptr, nullptr);
+  Check(result_topic_, "create topic goat_rollout_result");
 }
 
 Domain::~Domain() {
@@ -298,6 +306,12 @@ void AgentWorker::Heartbeat() {
   h.requests_served = served_.load();
   h.malformed = malformed_.load();
   h.at_us = NowUs();
+  {
+    std::lock_guard<std::mutex> lock(beat_mu_);
+    h.rollouts = rollout_threads_ > 0;
+    h.threads = rollout_threads_;
+    h.orders_done = orders_done_ ? orders_done_() : 0;
+  }
   dds_write(heartbeat_writer_, &h);
 }
 

@@ -15,6 +15,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -29,6 +30,8 @@ namespace goat::dds {
 // The Cyclone DDS configuration of one machine: loopback only, no multicast (as
 // ../shared/config/cyclonedds-loopback.xml).
 std::string LoopbackConfig();
+// The version of the types' meaning: heartbeats of another protocol are not used.
+constexpr int kProtocol = 2;
 // Steady clock, microseconds (the deadline's clock; the server and its workers on one machine
 // share it; across machines only the server compares against it).
 int64_t NowUs();
@@ -45,10 +48,14 @@ class Domain {
   int32_t request_topic() const { return request_topic_; }
   int32_t reply_topic() const { return reply_topic_; }
   int32_t heartbeat_topic() const { return heartbeat_topic_; }
+  int32_t weights_topic() const { return weights_topic_; }
+  int32_t order_topic() const { return order_topic_; }
+  int32_t result_topic() const { return result_topic_; }
 
  private:
   int domain_id_;
   int32_t domain_ = 0, participant_ = 0, request_topic_ = 0, reply_topic_ = 0, heartbeat_topic_ = 0;
+  int32_t weights_topic_ = 0, order_topic_ = 0, result_topic_ = 0;
 };
 
 struct Reply {
@@ -114,6 +121,12 @@ class AgentWorker {
   void Stop() { stop_ = true; }
   WorkerStats stats() const;
   const std::string& name() const { return name_; }
+  // Advertise rollout work (a RolloutServer runs beside this worker) in the heartbeats.
+  void set_rollouts(int threads, std::function<uint64_t()> orders_done) {
+    std::lock_guard<std::mutex> lock(beat_mu_);
+    rollout_threads_ = threads;
+    orders_done_ = std::move(orders_done);
+  }
 
  private:
   void Heartbeat();
@@ -125,6 +138,9 @@ class AgentWorker {
   std::atomic<uint64_t> served_{0}, malformed_{0}, ignored_{0};
   struct Seat;
   std::map<std::pair<std::string, int>, std::unique_ptr<Seat>> seats_;
+  std::mutex beat_mu_;
+  int rollout_threads_ = 0;
+  std::function<uint64_t()> orders_done_;
 };
 
 }  // namespace goat::dds

@@ -1,0 +1,411 @@
+#include "cli/dds_rollouts.h"
+
+#include <algorithm>
+#include <chrono>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <thread>
+
+#include "agents/nn/safetensors.h"
+#include "game/check.h"
+#include "game/literal.h"
+#include "game/state_json.h"
+#include "server/core/limits.h"
+
+namespace goat::cli {
+
+namespace ov = goat::overcooked;
+using nlohmann::json;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+json NetConfigJson(const agents::NetConfig& c) {
+  return {{"width", c.width},     {"height", c.height},       {"channels", c.channels},
+          {"hidden", c.hidden},   {"outputs", c.outputs},     {"recurrent", c.recurrent},
+          {"head_gain", c.head_gain}, {"conv", {c.conv[0], c.conv[1], c.conv[2]}}};
+}
+
+agents::NetConfig ParseNetConfig(const json& j) {
+  agents::NetConfig c;
+  c.width = j.at("width").get<int>();
+  c.height = j.at("height").get<int>();
+  c.channels = j.at("channels").get<int>();
+  c.hidden = j.at("hidden").get<int>();
+  c.outputs = j.at("outputs").get<int>();
+  c.recurrent = j.at("recurrent").get<bool>();
+  c.head_gain = j.at("head_gain").get<float>();
+  for (int i = 0; i < 3; ++i) c.conv[i] = j.at("conv").at(i).get<int>();
+  if (c.width < 1 || c.height < 1 || c.width > 64 || c.height > 64 || c.channels < 1 || c.channels > 512 ||
+      c.hidden < 1 || c.hidden > 4096 || c.outputs < 1 || c.outputs > 64)
+    throw InputError("critic configuration out of range");
+  return c;
+}
+
+std::map<std::string, nn::Tensor> Prefixed(nn::Module& m, const std::string& prefix) {
+  std::map<std::string, nn::Tensor> out;
+  for (auto& [name, t] : m.State()) out[prefix + name] = t;
+  return out;
+}
+
+std::map<std::string, nn::Tensor> Unprefixed(const std::map<std::string, nn::Tensor>& all, const std::string& prefix) {
+  std::map<std::string, nn::Tensor> out;
+  for (const auto& [name, t] : all)
+    if (name.rfind(prefix, 0) == 0) out[name.substr(prefix.size())] = t;
+  return out;
+}
+
+std::vector<float> Flat(const nn::Tensor& t) { return std::vector<float>(t.data(), t.data() + t.size()); }
+
+// A worker's result → the trainer's shard output (sizes were checked on receipt).
+training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
+  training::ShardOutput out;
+  if (static_cast<int>(r.outcomes.size()) != env_count)
+    throw InputError("worker " + r.worker + ": " + std::to_string(r.outcomes.size()) + " environments returned, " +
+                     std::to_string(env_count) + " ordered");
+  for (const auto& o : r.outcomes) {
+    training::EnvOutcome e;
+    e.seats = {o.seat0, o.seat1};
+    e.sparse = o.sparse;
+    e.shaped = {o.shaped0, o.shaped1};
+    e.deliveries = o.deliveries;
+    out.result.envs.push_back(e);
+  }
+  out.result.inference_s = r.inference_s;
+  out.result.env_steps = r.env_steps;
+  out.result.actions = std::move(r.joint_actions);
+  if (r.columns == 0) return out;
+  training::TrajectoryBuffer& b = out.buffer;
+  const int T = r.steps, N = r.columns;
+  b.Allocate(T, N, r.width, r.height, r.critic_channels, r.chunk_length, !r.h_actor.empty());
+  if (r.channels != b.obs.dim(3)) throw InputError("worker " + r.worker + ": observation planes differ");
+  b.env = r.env;
+  b.seat = r.seat;
+  b.partner = r.partner;
+  std::copy(r.obs.begin(), r.obs.end(), b.obs.data());
+  std::copy(r.critic_obs.begin(), r.critic_obs.end(), b.critic_obs.data());
+  b.actions = r.actions;
+  b.log_probs = r.log_probs;
+  b.values = r.values;
+  b.rewards = r.rewards;
+  b.next_mask = r.next_mask;
+  b.start_mask = r.start_mask;
+  for (size_t c = 0; c < b.h_actor.size(); ++c) {
+    b.h_actor[c].Resize({N, r.hidden_actor});
+    std::copy_n(r.h_actor.begin() + static_cast<long>(c * N * r.hidden_actor), N * r.hidden_actor, b.h_actor[c].data());
+    b.h_critic[c].Resize({N, r.hidden_critic});
+    std::copy_n(r.h_critic.begin() + static_cast<long>(c * N * r.hidden_critic), N * r.hidden_critic,
+                b.h_critic[c].data());
+  }
+  return out;
+}
+
+// The shard output → a result message (the worker side).
+dds::ResultMsg FromShard(const training::ShardOutput& s, const ov::Layout& layout) {
+  dds::ResultMsg r;
+  for (const auto& e : s.result.envs)
+    r.outcomes.push_back({e.seats[0], e.seats[1], e.sparse, e.shaped[0], e.shaped[1], e.deliveries});
+  r.inference_s = s.result.inference_s;
+  r.env_steps = s.result.env_steps;
+  r.joint_actions = s.result.actions;
+  const training::TrajectoryBuffer& b = s.buffer;
+  r.steps = b.T > 0 ? b.T : 1;
+  r.chunk_length = b.T > 0 ? b.chunk_length : 1;
+  r.columns = b.N;
+  r.width = layout.width();
+  r.height = layout.height();
+  r.channels = static_cast<int>(ov::kLosslessChannels);
+  r.critic_channels = b.N > 0 ? b.critic_obs.dim(3) : 2 * r.channels;
+  if (b.N == 0) return r;
+  r.env = b.env;
+  r.seat = b.seat;
+  r.partner = b.partner;
+  r.obs = Flat(b.obs);
+  r.critic_obs = Flat(b.critic_obs);
+  r.actions = b.actions;
+  r.log_probs = b.log_probs;
+  r.values = b.values;
+  r.rewards = b.rewards;
+  r.next_mask = b.next_mask;
+  r.start_mask = b.start_mask;
+  if (!b.h_actor.empty()) {
+    r.hidden_actor = b.h_actor[0].dim(1);
+    r.hidden_critic = b.h_critic[0].dim(1);
+    for (size_t c = 0; c < b.h_actor.size(); ++c) {
+      r.h_actor.insert(r.h_actor.end(), b.h_actor[c].data(), b.h_actor[c].data() + b.h_actor[c].size());
+      r.h_critic.insert(r.h_critic.end(), b.h_critic[c].data(), b.h_critic[c].data() + b.h_critic[c].size());
+    }
+  }
+  return r;
+}
+
+}  // namespace
+
+// ---- trainer side ----
+
+DdsCollector::DdsCollector(dds::Domain& domain, DdsCollectorOptions options)
+    : client_(domain, "train-" + server::RandomHex128().substr(0, 16)), options_(std::move(options)) {
+  if (options_.workers < 1) throw InputError("--workers dds:N: N must be at least 1");
+}
+
+dds::PartnerSpecMsg DdsCollector::Describe(training::PartnerPolicy* p, int k) {
+  auto it = partners_.find(p);
+  if (it != partners_.end()) return it->second;
+  dds::PartnerSpecMsg spec;
+  spec.name = p->name();
+  if (auto* net = dynamic_cast<training::NetworkPartner*>(p)) {
+    spec.kind = "network";
+    spec.spec = client_.run() + "/partner/" + std::to_string(k);
+    spec.version = 1;
+    dds::WeightsMsg w;
+    w.key = spec.spec;
+    w.version = spec.version;
+    w.config_json = agents::CheckpointConfigJson(net->actor().config());
+    w.safetensors = nn::SerializeSafetensors(Prefixed(net->actor().module(), "actor."), {});
+    client_.Publish(w);
+  } else if (dynamic_cast<training::ScriptedPartner*>(p)) {
+    spec.kind = "scripted";
+    spec.spec = p->name();
+  } else {
+    throw InputError("partner " + p->name() +
+                     " cannot run on a DDS worker (network and scripted partners can; latent partners run in-process)");
+  }
+  partners_[p] = spec;
+  return spec;
+}
+
+void DdsCollector::WaitForWorkers() {
+  const auto start = Clock::now();
+  auto last_log = start;
+  for (;;) {
+    const size_t up = client_.Workers(options_.dead_ms).size();
+    const double waited = std::chrono::duration<double>(Clock::now() - start).count();
+    if (up >= static_cast<size_t>(options_.workers) || (up > 0 && waited >= options_.wait_s)) {
+      if (options_.log)
+        options_.log("rollout workers: " + std::to_string(up) + " up (asked for " + std::to_string(options_.workers) +
+                     ")\n");
+      return;
+    }
+    if (waited >= options_.wait_s)
+      throw InputError("no rollout worker answered on DDS within " + std::to_string(options_.wait_s) +
+                       " s (start `goat worker --rollouts` on the same domain)");
+    if (options_.log && std::chrono::duration<double>(Clock::now() - last_log).count() >= 10) {
+      options_.log("waiting for rollout workers: " + std::to_string(up) + " of " + std::to_string(options_.workers) +
+                   " up\n");
+      last_log = Clock::now();
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+}
+
+std::vector<training::ShardOutput> DdsCollector::Collect(const training::CollectJob& job) {
+  if (!job.layout || !job.actor || !job.critic) throw InputError("rollout job: no layout or learner");
+  const int K = static_cast<int>(job.orders.size());
+  // The learner's weights of this version.
+  dds::WeightsMsg w;
+  w.key = client_.run() + "/learner";
+  w.version = job.policy_version;
+  w.config_json = json{{"actor", agents::CheckpointConfigJson(job.actor->config())},
+                       {"critic", NetConfigJson(job.critic->config())}}
+                      .dump();
+  std::map<std::string, nn::Tensor> tensors = Prefixed(job.actor->module(), "actor.");
+  for (auto& [name, t] : Prefixed(*job.critic, "critic.")) tensors[name] = t;
+  w.safetensors = nn::SerializeSafetensors(tensors, {});
+  client_.Publish(w);
+  std::vector<dds::PartnerSpecMsg> partners;
+  for (size_t k = 0; k < job.partners.size(); ++k) partners.push_back(Describe(job.partners[k], static_cast<int>(k)));
+  std::vector<dds::OrderMsg> orders(K);
+  for (int k = 0; k < K; ++k) {
+    const training::ShardOrder& s = job.orders[k];
+    dds::OrderMsg& o = orders[k];
+    o.run = client_.run();
+    o.shard = k;
+    o.iteration = job.policy_version;
+    o.layout = job.layout->name();
+    o.old_dynamics = job.layout->old_dynamics();
+    o.steps = job.horizon;
+    o.env_count = static_cast<int>(s.plan.seats.size());
+    o.env_begin = s.begin;
+    o.seed = s.seed;
+    o.policy = w.key;
+    o.policy_version = w.version;
+    o.partners = partners;
+    for (const auto& seats : s.plan.seats) o.seats.insert(o.seats.end(), seats.begin(), seats.end());
+    if (!s.plan.z.empty()) {
+      for (const auto& pair : s.plan.z)
+        for (const auto& z : pair) {
+          if (o.z_dim == 0) o.z_dim = static_cast<int>(z.size());
+          if (static_cast<int>(z.size()) != o.z_dim) throw InputError("rollout plan: latents of unequal length");
+          o.z.insert(o.z.end(), z.begin(), z.end());
+        }
+    }
+    for (const auto& st : s.plan.starts) o.starts.push_back(ov::StateToJson(*job.layout, st));
+    o.shaping_factor = job.options.shaping_factor;
+    o.placement_bonus = job.options.placement_bonus;
+    o.id_planes = job.options.id_planes;
+    o.chunk_length = job.options.chunk_length;
+    o.recurrent = job.options.recurrent;
+    o.record_actions = job.options.record_actions;
+  }
+  if (!waited_) {
+    WaitForWorkers();
+    waited_ = true;
+  }
+
+  std::vector<training::ShardOutput> outputs(K);
+  std::vector<bool> done(K, false);
+  std::vector<std::string> assigned(K);
+  std::deque<int> queue;
+  for (int k = 0; k < K; ++k) queue.push_back(k);
+  int remaining = K;
+  auto no_worker_since = Clock::now();
+  bool no_worker = false;
+  while (remaining > 0) {
+    const auto live = client_.Workers(options_.dead_ms);
+    // Orders of workers that went silent go back to the queue (front: they are the oldest).
+    for (int k = K - 1; k >= 0; --k)
+      if (!done[k] && !assigned[k].empty() && !live.count(assigned[k])) {
+        if (options_.log)
+          options_.log("rollout worker " + assigned[k] + " is gone: shard " + std::to_string(k) + " of iteration " +
+                       std::to_string(job.policy_version) + " re-issued\n");
+        assigned[k].clear();
+        ++orders[k].attempt;
+        ++stats_.reissued;
+        queue.push_front(k);
+      }
+    if (live.empty()) {
+      if (!no_worker) no_worker_since = Clock::now();
+      no_worker = true;
+      if (std::chrono::duration<double>(Clock::now() - no_worker_since).count() >= options_.wait_s)
+        throw InputError("no rollout worker up for " + std::to_string(options_.wait_s) + " s");
+    } else {
+      no_worker = false;
+    }
+    // Give each live worker up to per_worker orders, the least loaded first.
+    std::map<std::string, int> load;
+    for (const auto& [name, info] : live) load[name] = 0;
+    for (int k = 0; k < K; ++k)
+      if (!done[k] && !assigned[k].empty() && load.count(assigned[k])) ++load[assigned[k]];
+    while (!queue.empty()) {
+      auto best = std::min_element(load.begin(), load.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+      if (best == load.end() || best->second >= options_.per_worker) break;
+      const int k = queue.front();
+      queue.pop_front();
+      orders[k].worker = best->first;
+      assigned[k] = best->first;
+      client_.Send(orders[k]);
+      ++stats_.orders;
+      ++best->second;
+    }
+    for (dds::ResultMsg& r : client_.Take(100000)) {
+      if (r.iteration != job.policy_version || r.shard < 0 || r.shard >= K || done[r.shard]) continue;
+      if (!r.error.empty()) throw InputError("rollout shard " + std::to_string(r.shard) + ": " + r.error);
+      outputs[r.shard] = ToShard(r, static_cast<int>(job.orders[r.shard].plan.seats.size()));
+      done[r.shard] = true;
+      --remaining;
+      ++stats_.results;
+      stats_.wire_mb += static_cast<double>(r.wire_bytes) / 1e6;
+      ++stats_.shards_by_worker[r.worker];
+      // A result from a worker other than the assignee (an earlier attempt) frees the assignee too.
+      assigned[r.shard].clear();
+    }
+  }
+  return outputs;
+}
+
+// ---- worker side ----
+
+dds::RolloutHandler MakeRolloutHandler(int threads) {
+  struct Learner {
+    uint64_t version = 0;
+    std::unique_ptr<agents::ActorNetwork> actor;
+    std::unique_ptr<agents::RecurrentNet> critic;
+  };
+  struct State {
+    std::unique_ptr<ThreadPool> pool;
+    std::map<std::pair<std::string, bool>, std::unique_ptr<ov::Layout>> layouts;
+    std::map<std::tuple<const ov::Layout*, int, int>, std::unique_ptr<training::RolloutEngine>> engines;
+    std::map<std::string, Learner> learners;  // by key: the newest version
+    std::map<std::pair<std::string, uint64_t>, std::shared_ptr<training::PartnerPolicy>> partners;
+  };
+  auto st = std::make_shared<State>();
+  st->pool = std::make_unique<ThreadPool>(std::max(1, threads));
+  return [st](const dds::OrderMsg& o, const dds::WeightsLookup& weights) -> dds::ResultMsg {
+    const auto t0 = Clock::now();
+    if (!ov::BundledLayoutText(o.layout)) throw InputError("unknown layout " + o.layout);
+    auto& L = st->layouts[{o.layout, o.old_dynamics}];
+    if (!L) L = std::make_unique<ov::Layout>(ov::Layout::Load(o.layout, ov::LayoutOptions{o.old_dynamics}));
+    if (L->num_players() != 2) throw InputError("rollouts need a two-player layout");
+    // The learner of this version.
+    Learner& learner = st->learners[o.policy];
+    if (!learner.actor || learner.version != o.policy_version) {
+      const dds::WeightsMsg* w = weights(o.policy, o.policy_version);
+      if (!w) throw InputError("no weights " + o.policy + " version " + std::to_string(o.policy_version));
+      const json cfg = json::parse(w->config_json);
+      const std::string actor_cfg = cfg.at("actor").get<std::string>();
+      auto actor = std::make_unique<agents::ActorNetwork>(
+          agents::ParseCheckpointConfig(ParseLiteral(actor_cfg, Syntax::kJson, "weights"), "weights"));
+      auto critic = std::make_unique<agents::RecurrentNet>(ParseNetConfig(cfg.at("critic")));
+      const nn::SafetensorsFile f = nn::ParseSafetensors(w->safetensors, "weights " + o.policy);
+      actor->module().LoadState(Unprefixed(f.tensors, "actor."));
+      critic->LoadState(Unprefixed(f.tensors, "critic."));
+      if (!actor->recurrent()) throw InputError("the learner must be a recurrent or feed-forward CNN actor");
+      learner.actor = std::move(actor);
+      learner.critic = std::move(critic);
+      learner.version = o.policy_version;
+    }
+    // The partners.
+    std::vector<std::shared_ptr<training::PartnerPolicy>> held;
+    std::vector<training::PartnerPolicy*> partners;
+    for (const auto& p : o.partners) {
+      auto& slot = st->partners[{p.kind + ":" + p.spec, p.kind == "network" ? p.version : 0}];
+      if (!slot) {
+        if (p.kind == "scripted") {
+          slot = std::make_shared<training::ScriptedPartner>(p.spec);
+        } else {
+          const dds::WeightsMsg* w = weights(p.spec, p.version);
+          if (!w) throw InputError("no weights " + p.spec + " version " + std::to_string(p.version));
+          auto actor = std::make_shared<agents::ActorNetwork>(
+              agents::ParseCheckpointConfig(ParseLiteral(w->config_json, Syntax::kJson, "weights"), "weights"));
+          actor->module().LoadState(Unprefixed(nn::ParseSafetensors(w->safetensors, "weights " + p.spec).tensors, "actor."));
+          slot = std::make_shared<training::NetworkPartner>(actor, p.name);
+        }
+      }
+      held.push_back(slot);
+      partners.push_back(slot.get());
+    }
+    // The shard.
+    training::ShardOrder order;
+    order.index = o.shard;
+    order.begin = o.env_begin;
+    order.seed = o.seed;
+    order.plan.seats.resize(o.env_count);
+    for (int e = 0; e < o.env_count; ++e) order.plan.seats[e] = {o.seats[2 * e], o.seats[2 * e + 1]};
+    if (!o.z.empty()) {
+      order.plan.z.resize(o.env_count);
+      for (int e = 0; e < o.env_count; ++e)
+        for (int s = 0; s < 2; ++s) {
+          const auto from = o.z.begin() + static_cast<long>((2 * e + s) * o.z_dim);
+          order.plan.z[e][s].assign(from, from + o.z_dim);
+        }
+    }
+    for (const auto& s : o.starts) order.plan.starts.push_back(ov::StateFromJson(*L, s, "order start"));
+    training::RolloutOptions ro;
+    ro.shaping_factor = o.shaping_factor;
+    ro.placement_bonus = o.placement_bonus;
+    ro.id_planes = o.id_planes;
+    ro.chunk_length = o.chunk_length;
+    ro.recurrent = o.recurrent;
+    ro.record_actions = o.record_actions;
+    auto& engine = st->engines[{L.get(), o.env_count, o.steps}];
+    if (!engine) engine = std::make_unique<training::RolloutEngine>(*L, o.env_count, o.steps, st->pool.get());
+    const training::LearnerNets nets{learner.actor->recurrent(), learner.critic.get()};
+    const training::ShardOutput out = training::RunShard(*engine, order, partners, &nets, ro);
+    dds::ResultMsg r = FromShard(out, *L);
+    r.compute_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    return r;
+  };
+}
+
+}  // namespace goat::cli

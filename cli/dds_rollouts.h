@@ -1,0 +1,57 @@
+// Where the CLI joins Cyclone DDS (server/dds) to the trainer (training): a RolloutCollector that
+// spreads an iteration's shards over the rollout workers that are up (`goat train … --workers
+// dds[:N]`), and the function a `goat worker` runs for an order (the engine and the network core,
+// through training::RunShard — the same code as a local sharded rollout, so the numbers are equal).
+//
+// Weights are versioned: the learner's are published under "<run>/learner" with the iteration
+// count as version before each iteration's orders; network partners once under
+// "<run>/partner/<k>". A worker not heard from for `dead_ms` has its orders re-issued to another
+// (the first result of a shard wins; every attempt gives the same numbers).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+
+#include "server/dds/rollout.h"
+#include "training/shards.h"
+
+namespace goat::cli {
+
+struct DdsCollectorOptions {
+  int workers = 1;      // wait (up to wait_s) for this many workers before the first iteration
+  int wait_s = 60;      // with no worker up for this long, Collect fails
+  int dead_ms = 3000;   // a worker silent this long is gone: its orders are re-issued
+  int per_worker = 2;   // orders outstanding per worker (the next one queued while one runs)
+  std::function<void(const std::string&)> log;
+};
+
+struct DdsCollectorStats {
+  uint64_t orders = 0, reissued = 0, results = 0;
+  double wire_mb = 0;  // observation bytes received
+  std::map<std::string, uint64_t> shards_by_worker;
+};
+
+class DdsCollector : public training::RolloutCollector {
+ public:
+  DdsCollector(dds::Domain& domain, DdsCollectorOptions options);
+  std::vector<training::ShardOutput> Collect(const training::CollectJob& job) override;
+  const DdsCollectorStats& stats() const { return stats_; }
+  const std::string& run() const { return client_.run(); }
+
+ private:
+  dds::PartnerSpecMsg Describe(training::PartnerPolicy* p, int k);
+  void WaitForWorkers();
+  dds::RolloutClient client_;
+  DdsCollectorOptions options_;
+  DdsCollectorStats stats_;
+  bool waited_ = false;
+  std::map<const training::PartnerPolicy*, dds::PartnerSpecMsg> partners_;
+};
+
+// The rollout handler of a worker with `threads` threads.
+dds::RolloutHandler MakeRolloutHandler(int threads);
+
+}  // namespace goat::cli

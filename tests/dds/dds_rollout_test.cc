@@ -1,0 +1,216 @@
+// Rollouts over Cyclone DDS on loopback (issue 18): an iteration's shards spread over two worker
+// threads give exactly the numbers of the same sharded run in-process; pool partners (a network and
+// a scripted agent) travel to the workers; a worker that goes silent mid-iteration has its order
+// re-issued; malformed orders and results are ignored and counted.
+#include <gtest/gtest.h>
+
+#include <dds/dds.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <mutex>
+#include <thread>
+
+#include "cli/dds_rollouts.h"
+#include "game/check.h"
+#include "goat_dds.h"
+#include "server/dds/dds.h"
+#include "server/dds/rollout.h"
+#include "game/overcooked.h"
+#include "training/config.h"
+#include "training/self_play.h"
+
+namespace goat::cli {
+namespace {
+
+using namespace std::chrono_literals;
+namespace ov = goat::overcooked;
+
+int DomainFor(int test) { return static_cast<int>(1 + (getpid() * 7 + test) % 200); }
+
+bool WaitFor(const std::function<bool()>& f, std::chrono::milliseconds limit = 10000ms) {
+  const auto end = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < end) {
+    if (f()) return true;
+    std::this_thread::sleep_for(2ms);
+  }
+  return f();
+}
+
+// A rollout worker in this process: heartbeats (an AgentWorker with no agents) and a RolloutServer.
+struct Worker {
+  Worker(dds::Domain& d, const std::string& name, dds::RolloutHandler handler = MakeRolloutHandler(1))
+      : agent(std::make_unique<dds::AgentWorker>(d, name, std::vector<std::string>{})),
+        rollouts(std::make_unique<dds::RolloutServer>(d, name, std::move(handler))) {
+    dds::RolloutServer* r = rollouts.get();
+    agent->set_rollouts(1, [r] { return r->orders_done(); });
+    thread = std::thread([this] { agent->Run(); });
+  }
+  ~Worker() {
+    Silence();
+    rollouts.reset();
+  }
+  // Heartbeats stop (the worker looks dead to the trainer).
+  void Silence() {
+    std::lock_guard<std::mutex> lock(mu);
+    if (!thread.joinable()) return;
+    agent->Stop();
+    thread.join();
+  }
+  std::unique_ptr<dds::AgentWorker> agent;
+  std::unique_ptr<dds::RolloutServer> rollouts;
+  std::thread thread;
+  std::mutex mu;
+};
+
+training::TrainConfig SmallConfig() {
+  training::TrainConfig c = training::LoadTrainConfig("smoke_sp");
+  c.envs = 4;
+  c.episode_length = 40;
+  c.chunk_length = 10;
+  c.ppo_epochs = 2;
+  c.minibatches = 2;
+  c.rollout_shards = 2;
+  c.threads = 1;
+  c.conv_channels = {8, 8, 8};
+  c.hidden = 16;
+  return c;
+}
+
+void ExpectSameWeights(agents::ActorNetwork& a, agents::ActorNetwork& b) {
+  auto sa = a.module().State(), sb = b.module().State();
+  ASSERT_EQ(sa.size(), sb.size());
+  for (auto& [name, t] : sa) {
+    const nn::Tensor& u = sb.at(name);
+    ASSERT_EQ(t.size(), u.size()) << name;
+    EXPECT_EQ(0, std::memcmp(t.data(), u.data(), sizeof(float) * t.size())) << name << " differs";
+  }
+}
+
+TEST(DdsRollouts, SelfPlayOnTwoWorkersEqualsTheSameShardedRunInProcess) {
+  const training::TrainConfig cfg = SmallConfig();
+  training::SelfPlayTrainer local(cfg, "cramped_room", 7);
+  std::vector<training::IterationStats> want;
+  for (int i = 0; i < 2; ++i) want.push_back(local.Iterate());
+
+  dds::Domain d(DomainFor(10));
+  Worker w1(d, "w1"), w2(d, "w2");
+  DdsCollectorOptions o;
+  o.workers = 2;
+  o.wait_s = 20;
+  DdsCollector collector(d, o);
+  training::SelfPlayTrainer remote(cfg, "cramped_room", 7);
+  remote.set_collector(&collector);
+  for (int i = 0; i < 2; ++i) {
+    const training::IterationStats got = remote.Iterate();
+    EXPECT_EQ(got.sparse_return, want[i].sparse_return);
+    EXPECT_EQ(got.shaped_return, want[i].shaped_return);
+    EXPECT_EQ(got.policy_loss, want[i].policy_loss);
+    EXPECT_EQ(got.value_loss, want[i].value_loss);
+    EXPECT_EQ(got.env_steps, want[i].env_steps);
+  }
+  ExpectSameWeights(local.actor(), remote.actor());
+  // Both workers took part; nothing was re-issued.
+  EXPECT_EQ(collector.stats().results, 4u);
+  EXPECT_EQ(collector.stats().reissued, 0u);
+  EXPECT_EQ(collector.stats().shards_by_worker.size(), 2u);
+  EXPECT_GT(collector.stats().wire_mb, 0);
+}
+
+TEST(DdsRollouts, PoolPartnersTravelAndASilentWorkersOrderIsReissued) {
+  training::TrainConfig cfg = SmallConfig();
+  cfg.envs = 6;
+  cfg.rollout_shards = 3;
+  const ov::Layout L = ov::Layout::Load("cramped_room", ov::LayoutOptions{cfg.old_dynamics});
+  auto member = std::make_shared<agents::ActorNetwork>(training::LearnerConfig(cfg, L, "sp", 3));
+  Rng init(3);
+  member->Init(init);
+  auto pool = [&] {
+    return std::vector<std::shared_ptr<training::PartnerPolicy>>{
+        std::make_shared<training::NetworkPartner>(member, "member0"),
+        std::make_shared<training::ScriptedPartner>("greedy")};
+  };
+  training::PoolTrainer local(cfg, "cramped_room", 11, pool());
+  std::vector<training::IterationStats> want;
+  for (int i = 0; i < 2; ++i) want.push_back(local.Iterate());
+
+  dds::Domain d(DomainFor(11));
+  // w2 hangs in its first order and stops its heartbeats: the trainer must re-issue that order.
+  std::atomic<bool> hung{false}, release{false};
+  auto real = MakeRolloutHandler(1);
+  Worker* w2_ptr = nullptr;
+  auto hanging = [&](const dds::OrderMsg& order, const dds::WeightsLookup& weights) -> dds::ResultMsg {
+    if (!hung.exchange(true)) {
+      std::thread([&] { w2_ptr->Silence(); }).detach();
+      while (!release) std::this_thread::sleep_for(5ms);
+      throw InputError("hung worker released");
+    }
+    return real(order, weights);
+  };
+  Worker w1(d, "w1"), w2(d, "w2", hanging);
+  w2_ptr = &w2;
+  DdsCollectorOptions o;
+  o.workers = 2;
+  o.wait_s = 20;
+  o.dead_ms = 1500;
+  DdsCollector collector(d, o);
+  training::PoolTrainer remote(cfg, "cramped_room", 11, pool());
+  remote.set_collector(&collector);
+  for (int i = 0; i < 2; ++i) {
+    const training::IterationStats got = remote.Iterate();
+    EXPECT_EQ(got.sparse_return, want[i].sparse_return);
+    EXPECT_EQ(got.policy_loss, want[i].policy_loss);
+  }
+  release = true;
+  ExpectSameWeights(local.actor(), remote.actor());
+  EXPECT_TRUE(hung.load());
+  EXPECT_GE(collector.stats().reissued, 1u);
+  EXPECT_EQ(collector.stats().shards_by_worker.count("w2"), 0u);
+}
+
+TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
+  dds::Domain d(DomainFor(12));
+  Worker w1(d, "w1");
+  dds::RolloutClient client(d, "run-malformed");
+  ASSERT_TRUE(WaitFor([&] { return client.Workers().count("w1") == 1; }));
+  dds_qos_t* q = dds_create_qos();
+  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
+  dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+  const dds_entity_t orders = dds_create_writer(d.participant(), d.order_topic(), q, nullptr);
+  const dds_entity_t results = dds_create_writer(d.participant(), d.result_topic(), nullptr, nullptr);
+  dds_delete_qos(q);
+  // An order for w1 whose seats do not fit its environment count.
+  goat_dds_RolloutOrder bad{};
+  std::strcpy(bad.run, "run-malformed");
+  std::strcpy(bad.worker, "w1");
+  bad.steps = 40;
+  bad.chunk_length = 10;
+  bad.env_count = 2;
+  int32_t seats[3] = {-1, -1, -1};
+  bad.seats._buffer = seats;
+  bad.seats._length = bad.seats._maximum = 3;
+  ASSERT_GE(dds_write(orders, &bad), 0);
+  ASSERT_TRUE(WaitFor([&] { return w1.rollouts->malformed() >= 1; }));
+  EXPECT_EQ(w1.rollouts->orders_done(), 0u);
+  // A result for this run whose arrays do not fit its header.
+  goat_dds_RolloutResult r{};
+  std::strcpy(r.run, "run-malformed");
+  r.steps = 40;
+  r.columns = 2;
+  r.chunk_length = 10;
+  r.width = 5;
+  r.height = 4;
+  r.channels = 26;
+  r.critic_channels = 52;
+  r.error = const_cast<char*>("");
+  ASSERT_GE(dds_write(results, &r), 0);
+  ASSERT_TRUE(WaitFor([&] { return client.malformed() >= 1; }));
+  EXPECT_TRUE(client.Take(100000).empty());
+  dds_delete(orders);
+  dds_delete(results);
+}
+
+}  // namespace
+}  // namespace goat::cli
