@@ -44,6 +44,7 @@ Runner RegisterWorker(CLI::App& app) {
     std::string config;
     bool rollouts = false;
     int threads = 1;
+    bool verbose = false;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
@@ -54,6 +55,7 @@ Runner RegisterWorker(CLI::App& app) {
   sub->add_option("--agent", a->agents, "an agent to serve (registry name, repeatable), e.g. greedy or goat:LAYOUT:seed1");
   sub->add_flag("--rollouts", a->rollouts, "also execute rollout work orders of trainers on this domain");
   sub->add_option("--threads", a->threads, "rollout threads")->capture_default_str()->check(CLI::Range(1, 256));
+  sub->add_flag("--verbose", a->verbose, "a line on stderr as each rollout order starts and ends");
   sub->add_option("--name", a->name, "this worker's name in heartbeats (default: worker-<random>)");
   sub->add_option("--dds-config", a->config,
                   "Cyclone DDS XML (default: loopback only, no multicast; for other machines list their peers)");
@@ -64,7 +66,17 @@ Runner RegisterWorker(CLI::App& app) {
     dds::AgentWorker worker(domain, name, a->agents);
     std::unique_ptr<dds::RolloutServer> rollouts;
     if (a->rollouts) {
-      rollouts = std::make_unique<dds::RolloutServer>(domain, name, MakeRolloutHandler(a->threads));
+      dds::RolloutHandler handler = MakeRolloutHandler(a->threads);
+      if (a->verbose)
+        handler = [handler](const dds::OrderMsg& o, const dds::WeightsLookup& w) {
+          std::fprintf(stderr, "order %s shard %d iteration %llu attempt %d: start\n", o.run.c_str(), o.shard,
+                       static_cast<unsigned long long>(o.iteration), o.attempt);
+          dds::ResultMsg r = handler(o, w);
+          std::fprintf(stderr, "order %s shard %d iteration %llu attempt %d: done in %.3f s\n", o.run.c_str(), o.shard,
+                       static_cast<unsigned long long>(o.iteration), o.attempt, r.compute_s);
+          return r;
+        };
+      rollouts = std::make_unique<dds::RolloutServer>(domain, name, std::move(handler));
       dds::RolloutServer* r = rollouts.get();
       worker.set_rollouts(a->threads, [r] { return r->orders_done(); });
     }

@@ -56,8 +56,6 @@ std::map<std::string, nn::Tensor> Unprefixed(const std::map<std::string, nn::Ten
   return out;
 }
 
-std::vector<float> Flat(const nn::Tensor& t) { return std::vector<float>(t.data(), t.data() + t.size()); }
-
 // A worker's result → the trainer's shard output (sizes were checked on receipt).
 training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
   training::ShardOutput out;
@@ -83,8 +81,10 @@ training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
   b.env = r.env;
   b.seat = r.seat;
   b.partner = r.partner;
-  std::copy(r.obs.begin(), r.obs.end(), b.obs.data());
-  std::copy(r.critic_obs.begin(), r.critic_obs.end(), b.critic_obs.data());
+  if (r.obs.shape() != b.obs.shape() || r.critic_obs.shape() != b.critic_obs.shape())
+    throw InputError("worker " + r.worker + ": observation shapes differ from the buffer's");
+  b.obs = std::move(r.obs);
+  b.critic_obs = std::move(r.critic_obs);
   b.actions = r.actions;
   b.log_probs = r.log_probs;
   b.values = r.values;
@@ -102,14 +102,14 @@ training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
 }
 
 // The shard output → a result message (the worker side).
-dds::ResultMsg FromShard(const training::ShardOutput& s, const ov::Layout& layout) {
+dds::ResultMsg FromShard(training::ShardOutput& s, const ov::Layout& layout) {
   dds::ResultMsg r;
   for (const auto& e : s.result.envs)
     r.outcomes.push_back({e.seats[0], e.seats[1], e.sparse, e.shaped[0], e.shaped[1], e.deliveries});
   r.inference_s = s.result.inference_s;
   r.env_steps = s.result.env_steps;
   r.joint_actions = s.result.actions;
-  const training::TrajectoryBuffer& b = s.buffer;
+  training::TrajectoryBuffer& b = s.buffer;
   r.steps = b.T > 0 ? b.T : 1;
   r.chunk_length = b.T > 0 ? b.chunk_length : 1;
   r.columns = b.N;
@@ -121,8 +121,8 @@ dds::ResultMsg FromShard(const training::ShardOutput& s, const ov::Layout& layou
   r.env = b.env;
   r.seat = b.seat;
   r.partner = b.partner;
-  r.obs = Flat(b.obs);
-  r.critic_obs = Flat(b.critic_obs);
+  r.obs = std::move(s.buffer.obs);
+  r.critic_obs = std::move(s.buffer.critic_obs);
   r.actions = b.actions;
   r.log_probs = b.log_probs;
   r.values = b.values;
@@ -401,7 +401,7 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     auto& engine = st->engines[{L.get(), o.env_count, o.steps}];
     if (!engine) engine = std::make_unique<training::RolloutEngine>(*L, o.env_count, o.steps, st->pool.get());
     const training::LearnerNets nets{learner.actor->recurrent(), learner.critic.get()};
-    const training::ShardOutput out = training::RunShard(*engine, order, partners, &nets, ro);
+    training::ShardOutput out = training::RunShard(*engine, order, partners, &nets, ro);
     dds::ResultMsg r = FromShard(out, *L);
     r.compute_s = std::chrono::duration<double>(Clock::now() - t0).count();
     return r;

@@ -61,30 +61,75 @@ std::vector<T> Vec(const Seq& s) {
   return v;
 }
 
-// Observation planes: one octet per value when every value is an integer in 0..255 (the lossless
-// encoding's counts and flags), else float32.
-int Pack(const std::vector<float>& v, std::vector<uint8_t>& bytes) {
-  const bool small = std::all_of(v.begin(), v.end(), [](float x) { return x >= 0 && x <= 255 && x == std::floor(x); });
+// Observation planes, packed (the lossless encoding's counts and flags are small integers and
+// mostly zero):
+//   2  zero-run octets: for each non-zero value, a varint count of the zeros before it, then the
+//      value (1..255); zeros fill up to the length the header implies — every value an integer 0..255
+//   0  float32 little-endian (anything else)
+//   3  (obs only) not sent: each cell's first `channels` critic planes are the actor's planes
+constexpr int kFloat32 = 0, kZeroRuns = 2, kFromCritic = 3;
+
+int Pack(const nn::Tensor& t, std::vector<uint8_t>& bytes) {
+  const float* v = t.data();
+  const size_t n = static_cast<size_t>(t.size());
+  const bool small = std::all_of(v, v + n, [](float x) { return x >= 0 && x <= 255 && x == std::floor(x); });
+  bytes.clear();
   if (small) {
-    bytes.resize(v.size());
-    for (size_t i = 0; i < v.size(); ++i) bytes[i] = static_cast<uint8_t>(v[i]);
-    return 1;
+    bytes.reserve(n / 8 + 16);
+    uint64_t zeros = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const float x = v[i];
+      if (x == 0) {
+        ++zeros;
+        continue;
+      }
+      for (; zeros >= 0x80; zeros >>= 7) bytes.push_back(static_cast<uint8_t>(zeros | 0x80));
+      bytes.push_back(static_cast<uint8_t>(zeros));
+      bytes.push_back(static_cast<uint8_t>(x));
+      zeros = 0;
+    }
+    return kZeroRuns;
   }
-  bytes.resize(v.size() * sizeof(float));
-  std::memcpy(bytes.data(), v.data(), bytes.size());
-  return 0;
+  bytes.resize(n * sizeof(float));
+  std::memcpy(bytes.data(), v, bytes.size());
+  return kFloat32;
 }
 
-bool Unpack(int encoding, const dds_sequence_octet& s, size_t count, std::vector<float>& out) {
-  if (encoding == 1) {
-    if (s._length != count) return false;
-    out.resize(count);
-    for (size_t i = 0; i < count; ++i) out[i] = static_cast<float>(s._buffer[i]);
+// Into out, already sized to `count` values.
+bool Unpack(int encoding, const dds_sequence_octet& s, size_t count, nn::Tensor& out) {
+  if (static_cast<size_t>(out.size()) != count) return false;
+  if (encoding == kZeroRuns) {
+    out.SetZero();
+    size_t at = 0;
+    for (uint32_t i = 0; i < s._length;) {
+      uint64_t zeros = 0;
+      int shift = 0;
+      for (;;) {
+        if (i >= s._length || shift > 56) return false;
+        const uint8_t b = s._buffer[i++];
+        zeros |= static_cast<uint64_t>(b & 0x7f) << shift;
+        shift += 7;
+        if (!(b & 0x80)) break;
+      }
+      if (i >= s._length || zeros >= count - at) return false;
+      at += zeros;
+      out.data()[at++] = static_cast<float>(s._buffer[i++]);
+    }
     return true;
   }
-  if (encoding != 0 || s._length != count * sizeof(float)) return false;
-  out.resize(count);
+  if (encoding != kFloat32 || s._length != count * sizeof(float)) return false;
   if (count) std::memcpy(out.data(), s._buffer, count * sizeof(float));
+  return true;
+}
+
+// Whether every cell's first `channels` critic planes are the actor's planes.
+bool ObsInCritic(const nn::Tensor& obs, const nn::Tensor& critic, size_t cells, int channels, int critic_channels) {
+  if (channels > critic_channels || static_cast<size_t>(obs.size()) != cells * channels ||
+      static_cast<size_t>(critic.size()) != cells * critic_channels)
+    return false;
+  for (size_t c = 0; c < cells; ++c)
+    if (!std::equal(obs.data() + c * channels, obs.data() + (c + 1) * channels, critic.data() + c * critic_channels))
+      return false;
   return true;
 }
 
@@ -226,9 +271,17 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
       (r.h_critic._length != 0 && r.h_critic._length != chunks * N * r.hidden_critic) ||
       (r.h_actor._length == 0) != (r.h_critic._length == 0))
     return std::nullopt;
-  if (!Unpack(r.obs_encoding, r.obs, TN * cells * r.channels, m.obs) ||
-      !Unpack(r.critic_obs_encoding, r.critic_obs, TN * cells * r.critic_channels, m.critic_obs))
+  const int rows = static_cast<int>(TN);
+  m.critic_obs.Resize({rows, r.width, r.height, r.critic_channels});
+  m.obs.Resize({rows, r.width, r.height, r.channels});
+  if (!Unpack(r.critic_obs_encoding, r.critic_obs, TN * cells * r.critic_channels, m.critic_obs)) return std::nullopt;
+  if (r.obs_encoding == kFromCritic) {
+    if (r.channels > r.critic_channels || r.obs._length != 0) return std::nullopt;
+    for (size_t c = 0; c < TN * cells; ++c)
+      std::copy_n(m.critic_obs.data() + c * r.critic_channels, r.channels, m.obs.data() + c * r.channels);
+  } else if (!Unpack(r.obs_encoding, r.obs, TN * cells * r.channels, m.obs)) {
     return std::nullopt;
+  }
   m.wire_bytes = r.obs._length + r.critic_obs._length;
   m.env = Vec<int>(r.env);
   m.seat = Vec<int>(r.seat);
@@ -391,7 +444,8 @@ void WriteResult(dds_entity_t writer, const ResultMsg& m) {
   View(r.seat, m.seat);
   View(r.partner, m.partner);
   std::vector<uint8_t> obs, cobs;
-  r.obs_encoding = Pack(m.obs, obs);
+  const size_t cells = static_cast<size_t>(m.steps) * m.columns * m.width * m.height;
+  r.obs_encoding = ObsInCritic(m.obs, m.critic_obs, cells, m.channels, m.critic_channels) ? kFromCritic : Pack(m.obs, obs);
   r.critic_obs_encoding = Pack(m.critic_obs, cobs);
   View(r.obs, obs);
   View(r.critic_obs, cobs);

@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "agents/nn/tensor.h"
 #include "server/dds/dds.h"
 
 namespace goat::dds {
@@ -77,7 +78,7 @@ struct ResultMsg {
   std::string error;
   int steps = 0, columns = 0, chunk_length = 0, width = 0, height = 0, channels = 0, critic_channels = 0;
   std::vector<int> env, seat, partner;
-  std::vector<float> obs, critic_obs;  // unpacked
+  nn::Tensor obs, critic_obs;  // [T·N, W, H, channels] and [T·N, W, H, critic_channels], unpacked
   std::vector<int> actions;
   std::vector<float> log_probs, values, rewards, next_mask, start_mask;
   int hidden_actor = 0, hidden_critic = 0;
