@@ -22,6 +22,7 @@ goat_add_executable(goat_cli
     cmd_bench_study.cc
     cmd_bench_dds.cc
     cmd_train.cc
+    train_workers.cc
     cmd_train_pop.cc
     cmd_train_coop.cc
     cmd_vae.cc

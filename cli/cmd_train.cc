@@ -13,7 +13,7 @@
 
 #include "agents/eval.h"
 #include "cli/commands.h"
-#include "cli/dds_rollouts.h"
+#include "cli/train_workers.h"
 #include "cli/files.h"
 #include "game/check.h"
 #include "training/bc.h"
@@ -38,38 +38,8 @@ struct TrainArgs {
   int threads = 0;
   std::string matmul;   // empty: the preset's
   std::string partner;  // bcrl: the frozen partner's checkpoint
-  // Rollouts on DDS workers.
-  std::string workers;  // "", "dds" or "dds:N"
-  int dds_domain = 0;
-  std::string dds_config;
-  int rollout_shards = -1;  // -1: the preset's (with --workers and none: N, or the next divisor of envs)
-  int workers_wait = 60;
+  WorkerArgs w;  // rollouts on DDS workers
 };
-
-// "dds" → 1, "dds:N" → N; "" → 0.
-int ParseWorkers(const std::string& w) {
-  if (w.empty()) return 0;
-  if (w == "dds") return 1;
-  if (w.rfind("dds:", 0) == 0) {
-    const std::string n = w.substr(4);
-    if (!n.empty() && n.size() <= 4 && std::all_of(n.begin(), n.end(), ::isdigit) && std::stoi(n) >= 1)
-      return std::stoi(n);
-  }
-  throw InputError("--workers " + w + ": expected dds or dds:N (N ≥ 1 workers)");
-}
-
-// The sharding of a new run: --rollout-shards, else with workers N (or the next divisor of envs).
-void ChooseShards(training::TrainConfig& cfg, int requested, int workers) {
-  if (requested >= 0) cfg.rollout_shards = requested;
-  if (workers > 0 && cfg.rollout_shards == 0) {
-    int k = workers;
-    while (cfg.envs % k != 0) ++k;
-    cfg.rollout_shards = k;
-  }
-  if (cfg.rollout_shards > 0 && cfg.envs % cfg.rollout_shards != 0)
-    throw InputError("--rollout-shards " + std::to_string(cfg.rollout_shards) + " must divide envs (" +
-                     std::to_string(cfg.envs) + ")");
-}
 
 int RunTrainSp(const TrainArgs& a) {
   if (a.out.empty()) throw InputError("--out: a run directory is required");
@@ -82,7 +52,7 @@ int RunTrainSp(const TrainArgs& a) {
     const std::string preset = !a.preset.empty() ? a.preset : bcrl ? "fast" : "fast_sp";
     training::TrainConfig cfg = training::LoadTrainConfig(preset);
     if (!a.matmul.empty()) cfg.matmul = a.matmul;
-    ChooseShards(cfg, a.rollout_shards, ParseWorkers(a.workers));
+    ChooseShards(cfg, a.w);
     if (!a.partner.empty()) agents::LoadCheckpoint(a.partner);  // a bad partner fails before the run exists
     nlohmann::json r = {{"command", bcrl ? "train bcrl" : "train sp"}, {"layout", a.layout}, {"seed", a.seed},
                         {"preset", preset}, {"config", nlohmann::json::parse(training::TrainConfigJson(cfg))}};
@@ -94,16 +64,7 @@ int RunTrainSp(const TrainArgs& a) {
   if (!a.matmul.empty() && a.matmul != cfg.matmul)
     throw InputError("--matmul " + a.matmul + ": the run in " + dir.string() + " trains with \"" + cfg.matmul +
                      "\" (part of its config; start a new run to change it)");
-  if (a.resume && a.rollout_shards >= 0 && a.rollout_shards != cfg.rollout_shards)
-    throw InputError("--rollout-shards " + std::to_string(a.rollout_shards) + ": the run in " + dir.string() +
-                     " rolls out in " + std::to_string(cfg.rollout_shards) +
-                     " shards (part of its config; start a new run to change it)");
-  const int workers = ParseWorkers(a.workers);
-  if (workers > 0 && cfg.rollout_shards == 0)
-    throw InputError("--workers: the run in " + dir.string() +
-                     " rolls out unsharded; start a new run (its shards are then part of its config)");
-  if (workers > 0 && cfg.matmul != "fp32")
-    throw InputError("--workers: rollouts on workers are fp32; the run trains with matmul \"" + cfg.matmul + "\"");
+  CheckShards(cfg, a.w, dir.string());
   const std::string layout = run.info()["layout"].get<std::string>();
   const uint64_t seed = run.info()["seed"].get<uint64_t>();
   std::unique_ptr<training::Trainer> trainer;
@@ -127,27 +88,12 @@ int RunTrainSp(const TrainArgs& a) {
     trainer = std::make_unique<training::SelfPlayTrainer>(cfg, layout, seed);
     o.eval_partners = {{"self", nullptr}};
   }
-  std::unique_ptr<dds::Domain> domain;
-  std::unique_ptr<DdsCollector> collector;
-  if (workers > 0) {
-    domain = std::make_unique<dds::Domain>(a.dds_domain, ReadDdsConfig(a.dds_config));
-    DdsCollectorOptions co;
-    co.workers = workers;
-    co.wait_s = a.workers_wait;
-    co.log = o.log;
-    collector = std::make_unique<DdsCollector>(*domain, co);
-    static_cast<training::MappoTrainer&>(*trainer).set_collector(collector.get());
-  }
+  const Workers workers = StartWorkers(a.w, o.log);
+  if (workers.collector) static_cast<training::MappoTrainer&>(*trainer).set_collector(workers.collector.get());
   const training::DriveResult res = training::Drive(run, *trainer, o);
   nlohmann::json out = {{"run", dir.string()}, {"iterations", res.iteration}, {"env_steps", res.env_steps},
                         {"checkpoint", res.checkpoint}};
-  if (collector) {
-    const DdsCollectorStats& cs = collector->stats();
-    nlohmann::json by = nlohmann::json::object();
-    for (const auto& [w, n] : cs.shards_by_worker) by[w] = n;
-    out["workers"] = {{"orders", cs.orders}, {"reissued", cs.reissued}, {"results", cs.results},
-                      {"received_mb", cs.wire_mb}, {"shards_by_worker", by}};
-  }
+  if (workers.collector) out["workers"] = workers.Stats();
   std::printf("%s\n", out.dump().c_str());
   return 0;
 }
@@ -166,19 +112,6 @@ int RunTrainBc(const BcArgs& a) {
                                                      [](const std::string& s) { std::fputs(s.c_str(), stderr); });
   std::printf("%s\n", result.dump().c_str());
   return 0;
-}
-
-void AddWorkerOptions(CLI::App* c, TrainArgs& a) {
-  c->add_option("--workers", a.workers,
-                "collect rollouts on Cyclone DDS workers (`goat worker --rollouts`): dds, or dds:N to wait for N");
-  c->add_option("--dds-domain", a.dds_domain, "DDS domain id of the workers")->capture_default_str()->check(CLI::Range(0, 230));
-  c->add_option("--dds-config", a.dds_config, "Cyclone DDS XML (default: loopback only, no multicast)");
-  c->add_option("--workers-wait", a.workers_wait, "seconds to wait for workers (and with none up, before failing)")
-      ->capture_default_str()->check(CLI::Range(1, 86400));
-  c->add_option("--rollout-shards", a.rollout_shards,
-                "a new run's rollout shards K (each its own random stream; the same K gives the same numbers in-process "
-                "or on workers; default: the preset's, or the worker count)")
-      ->check(CLI::Range(0, 100000));
 }
 
 }  // namespace
@@ -202,7 +135,7 @@ Runner RegisterTrain(CLI::App& app) {
   sp->add_option("--matmul", args->matmul,
                  "convolution products: fp32, or bf16 (bfloat16 operands, fp32 sums; AVX512_BF16 CPUs; default: the preset's)")
       ->check(CLI::IsMember({"fp32", "bf16"}));
-  AddWorkerOptions(sp, *args);
+  AddWorkerOptions(sp, args->w);
   auto bcrl_args = std::make_shared<TrainArgs>();
   CLI::App* rl = sub->add_subcommand(
       "bcrl", "BC+RL: a cooperator trained with MAPPO against a frozen partner (e.g. a BC checkpoint), "
@@ -219,7 +152,7 @@ Runner RegisterTrain(CLI::App& app) {
   rl->add_option("--matmul", bcrl_args->matmul,
                  "convolution products: fp32, or bf16 (bfloat16 operands, fp32 sums; AVX512_BF16 CPUs; default: the preset's)")
       ->check(CLI::IsMember({"fp32", "bf16"}));
-  AddWorkerOptions(rl, *bcrl_args);
+  AddWorkerOptions(rl, bcrl_args->w);
   auto bc = std::make_shared<BcArgs>();
   CLI::App* b = sub->add_subcommand(
       "bc", "Behaviour cloning on human games: MLP on the 96 features, best validation accuracy kept");

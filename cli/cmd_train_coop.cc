@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.h"
+#include "cli/train_workers.h"
 #include "game/check.h"
 #include "training/pipeline.h"
 #include "training/population.h"
@@ -27,6 +28,7 @@ struct CoopArgs {
   int threads = 0;
   bool no_mean_clip = false;
   bool faithful = false;  // minimax: the released code's (no KL/entropy gradient, no mean clipping)
+  WorkerArgs w;           // rollouts on DDS workers
 };
 
 int RunCoop(const CoopArgs& a) {
@@ -35,17 +37,27 @@ int RunCoop(const CoopArgs& a) {
   training::CooperatorSpec spec = a.spec;
   spec.mean_clip = !a.no_mean_clip && !a.faithful;
   spec.regularise = !a.faithful;
+  if (!a.resume) {
+    training::TrainConfig cfg = training::LoadTrainConfig(spec.preset);
+    ChooseShards(cfg, a.w);
+    spec.rollout_shards = cfg.rollout_shards;
+  } else if (a.w.rollout_shards >= 0) {
+    throw InputError("--rollout-shards: part of the run's config; start a new run to change it");
+  }
   if (!a.resume && spec.method.empty() && !spec.pool.empty()) {
     // fcp for a self-play population, else the population's own method.
     const std::string m = training::LoadPopulation(spec.pool).method;
     spec.method = m == "sp" ? "fcp" : m;
   }
-  const training::CooperatorResult r = training::TrainCooperator(
-      a.out, a.resume ? nullptr : &spec, a.threads, a.iterations,
-      [](const std::string& line) { std::fputs(line.c_str(), stderr); }, isatty(STDERR_FILENO));
+  const auto log = [](const std::string& line) { std::fputs(line.c_str(), stderr); };
+  const Workers workers = StartWorkers(a.w, log);
+  const training::CooperatorResult r = training::TrainCooperator(a.out, a.resume ? nullptr : &spec, a.threads,
+                                                                 a.iterations, log, isatty(STDERR_FILENO),
+                                                                 workers.collector.get());
   json out = {{"run", a.out},           {"method", r.method},         {"eval_partners", r.eval_partners},
               {"iterations", r.iterations}, {"env_steps", r.env_steps}, {"checkpoint", r.checkpoint}};
   if (r.pool > 0) out["pool"] = r.pool;
+  if (workers.collector) out["workers"] = workers.Stats();
   std::printf("%s\n", out.dump().c_str());
   return 0;
 }
@@ -65,6 +77,7 @@ void AddCommon(CLI::App* c, CoopArgs& a) {
                 "population whose held-out mid/final members evaluate the cooperator (repeatable; a pool's own "
                 "held-out members always do)");
   c->add_option("--eval-agent", a.spec.eval_agents, "scripted evaluation partner, e.g. greedy (repeatable)");
+  AddWorkerOptions(c, a.w);
 }
 
 }  // namespace

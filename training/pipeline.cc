@@ -32,6 +32,12 @@ json CooperatorInfo(const CooperatorSpec& s) {
   if (s.method.empty()) throw InputError("a cooperator needs a method");
   TrainConfig cfg = LoadTrainConfig(s.preset);
   if (!s.matmul.empty()) cfg.matmul = s.matmul;
+  if (s.rollout_shards >= 0) {
+    if (s.rollout_shards > 0 && cfg.envs % s.rollout_shards != 0)
+      throw InputError("rollout_shards " + std::to_string(s.rollout_shards) + " must divide envs (" +
+                       std::to_string(cfg.envs) + ")");
+    cfg.rollout_shards = s.rollout_shards;
+  }
   json r = {{"command", "train " + (LatentMethod(s.method) ? s.method : std::string("coop"))},
             {"method", s.method},
             {"seed", s.seed},
@@ -124,7 +130,10 @@ std::vector<EvalPartner> HeldOutPartners(const Population& p) {
 }  // namespace
 
 CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec, int threads, int64_t iterations,
-                                 const std::function<void(const std::string&)>& log, bool tty) {
+                                 const std::function<void(const std::string&)>& log, bool tty,
+                                 RolloutCollector* collector) {
+  if (collector && spec && LatentMethod(spec->method))
+    throw InputError(spec->method + ": its partners are VAE decoders, which DDS workers do not run (yet); train it in-process");
   RunDirectory run = spec ? RunDirectory::Create(dir, CooperatorInfo(*spec)) : RunDirectory::Open(dir);
   const json& info = run.info();
   const std::string method = info.value("method", std::string());
@@ -172,6 +181,15 @@ CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec
       std::shared_ptr<agents::ActorNetwork> a(agents::LoadCheckpoint(e.at("checkpoint").get<std::string>()));
       eval.push_back({name, std::make_shared<NetworkPartner>(a, name)});
     }
+  if (collector) {
+    if (cfg.rollout_shards == 0)
+      throw InputError(dir.string() + " rolls out unsharded: rollouts on workers need a run with rollout_shards");
+    if (cfg.matmul != "fp32")
+      throw InputError("rollouts on workers are fp32; the run in " + dir.string() + " trains with matmul " + cfg.matmul);
+    if (LatentMethod(method))
+      throw InputError(method + ": its partners are VAE decoders, which DDS workers do not run (yet); train it in-process");
+    static_cast<MappoTrainer&>(*trainer).set_collector(collector);
+  }
   DriveOptions o;
   o.iterations = iterations;
   o.resume = spec == nullptr;

@@ -24,6 +24,8 @@
 #include <utility>
 #include <vector>
 
+#include "training/shards.h"
+
 namespace goat::training {
 
 // ---- One cooperator run (goat train coop|gamma|goat|minimax and the pipeline) -------------------
@@ -41,6 +43,7 @@ struct CooperatorSpec {
   // Checkpoints that evaluate too (e.g. bc_test): name → checkpoint directory.
   std::vector<std::pair<std::string, std::string>> eval_checkpoints;
   std::string matmul;                    // empty: the preset's
+  int rollout_shards = -1;               // -1: the preset's (config rollout_shards)
   // goat / minimax: "code" or "paper" settings, the entropy bonus, mean clipping, and whether
   // the KL/entropy terms carry gradient (false: the released MiniMax).
   std::string adversary = "code";
@@ -59,8 +62,10 @@ struct CooperatorResult {
 // Creates the run in dir from spec (validating everything first: nothing is written for a bad
 // request), or with spec == nullptr continues the run there; then trains to the budget or for
 // `iterations` more iterations.
+// collector: where the sharded rollouts run (null: in this process); the run must be sharded.
 CooperatorResult TrainCooperator(const std::filesystem::path& dir, const CooperatorSpec* spec, int threads,
-                                 int64_t iterations, const std::function<void(const std::string&)>& log, bool tty);
+                                 int64_t iterations, const std::function<void(const std::string&)>& log, bool tty,
+                                 RolloutCollector* collector = nullptr);
 
 // ---- The pipeline ----------------------------------------------------------------------------------
 

@@ -61,38 +61,53 @@ std::vector<T> Vec(const Seq& s) {
   return v;
 }
 
-// Observation planes, packed (the lossless encoding's counts and flags are small integers and
-// mostly zero):
-//   2  zero-run octets: for each non-zero value, a varint count of the zeros before it, then the
-//      value (1..255); zeros fill up to the length the header implies — every value an integer 0..255
-//   0  float32 little-endian (anything else)
+// Observation planes, packed (the lossless encoding's counts and flags, and the critic's
+// policy-id planes, take few distinct values and are mostly zero):
+//   2  zero runs over a table: an octet n (1..255), n distinct non-zero float32 values, then for
+//      each non-zero value a varint count of the zeros before it and its index (1..n) in the table;
+//      zeros fill up to the length the header implies
+//   0  float32 little-endian (more than 255 distinct non-zero values)
 //   3  (obs only) not sent: each cell's first `channels` critic planes are the actor's planes
 constexpr int kFloat32 = 0, kZeroRuns = 2, kFromCritic = 3;
 
 int Pack(const nn::Tensor& t, std::vector<uint8_t>& bytes) {
   const float* v = t.data();
   const size_t n = static_cast<size_t>(t.size());
-  const bool small = std::all_of(v, v + n, [](float x) { return x >= 0 && x <= 255 && x == std::floor(x); });
-  bytes.clear();
-  if (small) {
-    bytes.reserve(n / 8 + 16);
-    uint64_t zeros = 0;
-    for (size_t i = 0; i < n; ++i) {
-      const float x = v[i];
-      if (x == 0) {
-        ++zeros;
-        continue;
-      }
-      for (; zeros >= 0x80; zeros >>= 7) bytes.push_back(static_cast<uint8_t>(zeros | 0x80));
-      bytes.push_back(static_cast<uint8_t>(zeros));
-      bytes.push_back(static_cast<uint8_t>(x));
-      zeros = 0;
+  std::vector<uint32_t> table;  // bit patterns of the distinct non-zero values
+  bool small = true;
+  for (size_t i = 0; i < n && small; ++i) {
+    if (v[i] == 0) continue;
+    uint32_t bits;
+    std::memcpy(&bits, v + i, 4);
+    if (std::find(table.begin(), table.end(), bits) == table.end()) {
+      if (table.size() == 255) small = false;
+      else table.push_back(bits);
     }
-    return kZeroRuns;
   }
-  bytes.resize(n * sizeof(float));
-  std::memcpy(bytes.data(), v, bytes.size());
-  return kFloat32;
+  bytes.clear();
+  if (!small) {
+    bytes.resize(n * sizeof(float));
+    std::memcpy(bytes.data(), v, bytes.size());
+    return kFloat32;
+  }
+  bytes.reserve(n / 8 + 16 + 4 * table.size());
+  bytes.push_back(static_cast<uint8_t>(table.size()));
+  for (uint32_t bits : table)
+    for (int k = 0; k < 4; ++k) bytes.push_back(static_cast<uint8_t>(bits >> (8 * k)));
+  uint64_t zeros = 0;
+  for (size_t i = 0; i < n; ++i) {
+    if (v[i] == 0) {
+      ++zeros;
+      continue;
+    }
+    uint32_t bits;
+    std::memcpy(&bits, v + i, 4);
+    for (; zeros >= 0x80; zeros >>= 7) bytes.push_back(static_cast<uint8_t>(zeros | 0x80));
+    bytes.push_back(static_cast<uint8_t>(zeros));
+    bytes.push_back(static_cast<uint8_t>(1 + (std::find(table.begin(), table.end(), bits) - table.begin())));
+    zeros = 0;
+  }
+  return kZeroRuns;
 }
 
 // Into out, already sized to `count` values.
@@ -100,8 +115,17 @@ bool Unpack(int encoding, const dds_sequence_octet& s, size_t count, nn::Tensor&
   if (static_cast<size_t>(out.size()) != count) return false;
   if (encoding == kZeroRuns) {
     out.SetZero();
+    if (s._length < 1) return false;
+    const size_t entries = s._buffer[0];
+    if (s._length < 1 + 4 * entries) return false;
+    float table[256] = {0};
+    for (size_t k = 0; k < entries; ++k) {
+      uint32_t bits = 0;
+      for (int b = 0; b < 4; ++b) bits |= static_cast<uint32_t>(s._buffer[1 + 4 * k + b]) << (8 * b);
+      std::memcpy(&table[k + 1], &bits, 4);
+    }
     size_t at = 0;
-    for (uint32_t i = 0; i < s._length;) {
+    for (uint32_t i = static_cast<uint32_t>(1 + 4 * entries); i < s._length;) {
       uint64_t zeros = 0;
       int shift = 0;
       for (;;) {
@@ -112,8 +136,10 @@ bool Unpack(int encoding, const dds_sequence_octet& s, size_t count, nn::Tensor&
         if (!(b & 0x80)) break;
       }
       if (i >= s._length || zeros >= count - at) return false;
+      const uint8_t index = s._buffer[i++];
+      if (index < 1 || index > entries) return false;
       at += zeros;
-      out.data()[at++] = static_cast<float>(s._buffer[i++]);
+      out.data()[at++] = table[index];
     }
     return true;
   }
