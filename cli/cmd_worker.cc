@@ -69,11 +69,11 @@ Runner RegisterWorker(CLI::App& app) {
       dds::RolloutHandler handler = MakeRolloutHandler(a->threads);
       if (a->verbose)
         handler = [handler](const dds::OrderMsg& o, const dds::WeightsLookup& w) {
-          std::fprintf(stderr, "order %s shard %d iteration %llu attempt %d: start\n", o.run.c_str(), o.shard,
-                       static_cast<unsigned long long>(o.iteration), o.attempt);
+          std::fprintf(stderr, "order %s shard %d job %llu (policy version %llu) attempt %d: start\n", o.run.c_str(), o.shard,
+                       static_cast<unsigned long long>(o.job), static_cast<unsigned long long>(o.policy_version), o.attempt);
           dds::ResultMsg r = handler(o, w);
-          std::fprintf(stderr, "order %s shard %d iteration %llu attempt %d: done in %.3f s\n", o.run.c_str(), o.shard,
-                       static_cast<unsigned long long>(o.iteration), o.attempt, r.compute_s);
+          std::fprintf(stderr, "order %s shard %d job %llu (policy version %llu) attempt %d: done in %.3f s\n", o.run.c_str(), o.shard,
+                       static_cast<unsigned long long>(o.job), static_cast<unsigned long long>(o.policy_version), o.attempt, r.compute_s);
           return r;
         };
       rollouts = std::make_unique<dds::RolloutServer>(domain, name, std::move(handler));

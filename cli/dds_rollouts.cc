@@ -164,12 +164,29 @@ dds::PartnerSpecMsg DdsCollector::Describe(training::PartnerPolicy* p, int k) {
     w.config_json = agents::CheckpointConfigJson(net->actor().config());
     w.safetensors = nn::SerializeSafetensors(Prefixed(net->actor().module(), "actor."), {});
     client_.Publish(w);
+  } else if (auto* lat = dynamic_cast<training::LatentPartner*>(p); lat || dynamic_cast<training::FixedLatentPartner*>(p)) {
+    // The VAE decoder, rebuilt on the worker from its architecture (per-seat z in the orders, or
+    // the fixed z of a decoded partner in the config).
+    auto* fixed = dynamic_cast<training::FixedLatentPartner*>(p);
+    auto* dec = dynamic_cast<training::LatentActorDecoder*>((lat ? lat->decoder() : fixed->decoder()).get());
+    if (!dec || !dec->architecture())
+      throw InputError("partner " + p->name() + ": its decoder's architecture is unknown, so no worker can rebuild it");
+    agents::CheckpointConfig c = *dec->architecture();
+    if (fixed) c.z = fixed->z();
+    spec.kind = fixed ? "latent_fixed" : "latent";
+    spec.spec = client_.run() + "/partner/" + std::to_string(k);
+    spec.version = 1;
+    dds::WeightsMsg w;
+    w.key = spec.spec;
+    w.version = spec.version;
+    w.config_json = agents::CheckpointConfigJson(c);
+    w.safetensors = nn::SerializeSafetensors(Prefixed(dec->net(), "actor."), {});
+    client_.Publish(w);
   } else if (dynamic_cast<training::ScriptedPartner*>(p)) {
     spec.kind = "scripted";
     spec.spec = p->name();
   } else {
-    throw InputError("partner " + p->name() +
-                     " cannot run on a DDS worker (network and scripted partners can; latent partners run in-process)");
+    throw InputError("partner " + p->name() + " cannot run on a DDS worker (network, scripted and VAE partners can)");
   }
   partners_[p] = spec;
   return spec;
@@ -200,19 +217,24 @@ void DdsCollector::WaitForWorkers() {
 }
 
 std::vector<training::ShardOutput> DdsCollector::Collect(const training::CollectJob& job) {
-  if (!job.layout || !job.actor || !job.critic) throw InputError("rollout job: no layout or learner");
+  if (!job.layout || (job.actor != nullptr) != (job.critic != nullptr))
+    throw InputError("rollout job: no layout, or an actor without a critic");
   const int K = static_cast<int>(job.orders.size());
-  // The learner's weights of this version.
+  const uint64_t number = ++jobs_;
+  // The learner's weights of this version (once per version).
   dds::WeightsMsg w;
   w.key = client_.run() + "/learner";
   w.version = job.policy_version;
-  w.config_json = json{{"actor", agents::CheckpointConfigJson(job.actor->config())},
-                       {"critic", NetConfigJson(job.critic->config())}}
-                      .dump();
-  std::map<std::string, nn::Tensor> tensors = Prefixed(job.actor->module(), "actor.");
-  for (auto& [name, t] : Prefixed(*job.critic, "critic.")) tensors[name] = t;
-  w.safetensors = nn::SerializeSafetensors(tensors, {});
-  client_.Publish(w);
+  if (job.actor && (!published_ || *published_ != job.policy_version)) {
+    w.config_json = json{{"actor", agents::CheckpointConfigJson(job.actor->config())},
+                         {"critic", NetConfigJson(job.critic->config())}}
+                        .dump();
+    std::map<std::string, nn::Tensor> tensors = Prefixed(job.actor->module(), "actor.");
+    for (auto& [name, t] : Prefixed(*job.critic, "critic.")) tensors[name] = t;
+    w.safetensors = nn::SerializeSafetensors(tensors, {});
+    client_.Publish(w);
+    published_ = job.policy_version;
+  }
   std::vector<dds::PartnerSpecMsg> partners;
   for (size_t k = 0; k < job.partners.size(); ++k) partners.push_back(Describe(job.partners[k], static_cast<int>(k)));
   std::vector<dds::OrderMsg> orders(K);
@@ -221,23 +243,28 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
     dds::OrderMsg& o = orders[k];
     o.run = client_.run();
     o.shard = k;
-    o.iteration = job.policy_version;
+    o.job = number;
     o.layout = job.layout->name();
     o.old_dynamics = job.layout->old_dynamics();
     o.steps = job.horizon;
     o.env_count = static_cast<int>(s.plan.seats.size());
     o.env_begin = s.begin;
     o.seed = s.seed;
-    o.policy = w.key;
+    o.policy = job.actor ? w.key : "";  // none: no learner seat
     o.policy_version = w.version;
     o.partners = partners;
     for (const auto& seats : s.plan.seats) o.seats.insert(o.seats.end(), seats.begin(), seats.end());
     if (!s.plan.z.empty()) {
+      // Seats without a latent (the learner's, a network partner's) travel as zeros: only latent
+      // policies read their seat's z.
+      for (const auto& pair : s.plan.z)
+        for (const auto& z : pair) o.z_dim = std::max(o.z_dim, static_cast<int>(z.size()));
       for (const auto& pair : s.plan.z)
         for (const auto& z : pair) {
-          if (o.z_dim == 0) o.z_dim = static_cast<int>(z.size());
-          if (static_cast<int>(z.size()) != o.z_dim) throw InputError("rollout plan: latents of unequal length");
+          if (!z.empty() && static_cast<int>(z.size()) != o.z_dim)
+            throw InputError("rollout plan: latents of unequal length");
           o.z.insert(o.z.end(), z.begin(), z.end());
+          o.z.insert(o.z.end(), o.z_dim - z.size(), 0.f);
         }
     }
     for (const auto& st : s.plan.starts) o.starts.push_back(ov::StateToJson(*job.layout, st));
@@ -267,8 +294,9 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
     for (int k = K - 1; k >= 0; --k)
       if (!done[k] && !assigned[k].empty() && !live.count(assigned[k])) {
         if (options_.log)
-          options_.log("rollout worker " + assigned[k] + " is gone: shard " + std::to_string(k) + " of iteration " +
-                       std::to_string(job.policy_version) + " re-issued\n");
+          options_.log("rollout worker " + assigned[k] + " is gone: shard " + std::to_string(k) + " of job " +
+                       std::to_string(number) + " (policy version " + std::to_string(job.policy_version) +
+                       ") re-issued\n");
         assigned[k].clear();
         ++orders[k].attempt;
         ++stats_.reissued;
@@ -299,7 +327,7 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
       ++best->second;
     }
     for (dds::ResultMsg& r : client_.Take(100000)) {
-      if (r.iteration != job.policy_version || r.shard < 0 || r.shard >= K || done[r.shard]) continue;
+      if (r.job != number || r.shard < 0 || r.shard >= K || done[r.shard]) continue;
       if (!r.error.empty()) throw InputError("rollout shard " + std::to_string(r.shard) + ": " + r.error);
       outputs[r.shard] = ToShard(r, static_cast<int>(job.orders[r.shard].plan.seats.size()));
       done[r.shard] = true;
@@ -337,9 +365,10 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     auto& L = st->layouts[{o.layout, o.old_dynamics}];
     if (!L) L = std::make_unique<ov::Layout>(ov::Layout::Load(o.layout, ov::LayoutOptions{o.old_dynamics}));
     if (L->num_players() != 2) throw InputError("rollouts need a two-player layout");
-    // The learner of this version.
-    Learner& learner = st->learners[o.policy];
-    if (!learner.actor || learner.version != o.policy_version) {
+    // The learner of this version (none: no learner seat).
+    Learner none;
+    Learner& learner = o.policy.empty() ? none : st->learners[o.policy];
+    if (!o.policy.empty() && (!learner.actor || learner.version != o.policy_version)) {
       const dds::WeightsMsg* w = weights(o.policy, o.policy_version);
       if (!w) throw InputError("no weights " + o.policy + " version " + std::to_string(o.policy_version));
       const json cfg = json::parse(w->config_json);
@@ -369,7 +398,18 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
           auto actor = std::make_shared<agents::ActorNetwork>(
               agents::ParseCheckpointConfig(ParseLiteral(w->config_json, Syntax::kJson, "weights"), "weights"));
           actor->module().LoadState(Unprefixed(nn::ParseSafetensors(w->safetensors, "weights " + p.spec).tensors, "actor."));
-          slot = std::make_shared<training::NetworkPartner>(actor, p.name);
+          if (p.kind == "network") {
+            slot = std::make_shared<training::NetworkPartner>(actor, p.name);
+          } else {
+            if (!actor->latent()) throw InputError("partner " + p.name + ": not a latent decoder");
+            const std::vector<float> z = actor->config().z;
+            auto dec = std::make_shared<training::LatentActorDecoder>(
+                std::shared_ptr<agents::LatentRecurrentActor>(actor, actor->latent()), static_cast<int>(z.size()));
+            if (p.kind == "latent")
+              slot = std::make_shared<training::LatentPartner>(dec, p.name);
+            else
+              slot = std::make_shared<training::FixedLatentPartner>(dec, z, p.name);
+          }
         }
       }
       held.push_back(slot);
@@ -400,8 +440,8 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     ro.record_actions = o.record_actions;
     auto& engine = st->engines[{L.get(), o.env_count, o.steps}];
     if (!engine) engine = std::make_unique<training::RolloutEngine>(*L, o.env_count, o.steps, st->pool.get());
-    const training::LearnerNets nets{learner.actor->recurrent(), learner.critic.get()};
-    training::ShardOutput out = training::RunShard(*engine, order, partners, &nets, ro);
+    const training::LearnerNets nets{learner.actor ? learner.actor->recurrent() : nullptr, learner.critic.get()};
+    training::ShardOutput out = training::RunShard(*engine, order, partners, learner.actor ? &nets : nullptr, ro);
     dds::ResultMsg r = FromShard(out, *L);
     r.compute_s = std::chrono::duration<double>(Clock::now() - t0).count();
     return r;

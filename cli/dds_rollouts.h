@@ -13,6 +13,7 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "server/dds/rollout.h"
@@ -48,6 +49,8 @@ class DdsCollector : public training::RolloutCollector {
   DdsCollectorOptions options_;
   DdsCollectorStats stats_;
   bool waited_ = false;
+  uint64_t jobs_ = 0;
+  std::optional<uint64_t> published_;  // the learner version last published  // Collect calls: each one's orders and results carry its number
   std::map<const training::PartnerPolicy*, dds::PartnerSpecMsg> partners_;
 };
 

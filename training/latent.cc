@@ -300,7 +300,8 @@ IterationStats GoatTrainer::Iterate() {
     RolloutOptions ro;
     ro.shaping_factor = f;
     ro.recurrent = config_.recurrent;
-    const RolloutResult r = engine_->Run(sp, {partner_.get()}, nullptr, nullptr, ro, srng);
+    const RolloutResult r = config_.rollout_shards > 0 ? RunSharded(sp, {partner_.get()}, false, nullptr, ro, srng)
+                                                      : engine_->Run(sp, {partner_.get()}, nullptr, nullptr, ro, srng);
     for (int e = 0; e < E; ++e) j_sp[e] = team(r.envs[e]);
     sp_steps_ += r.env_steps;
   }

@@ -11,6 +11,7 @@
 
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -102,9 +103,14 @@ class LatentDecoder {
 // The VAE decoder block (agents::LatentRecurrentActor with side input z) as a LatentDecoder.
 class LatentActorDecoder : public LatentDecoder {
  public:
-  LatentActorDecoder(std::shared_ptr<agents::LatentRecurrentActor> net, int z_dim)
-      : net_(std::move(net)), z_dim_(z_dim) {}
+  // architecture: the decoder as a checkpoint config of type "latent" (its z ignored), so that it
+  // can be rebuilt elsewhere (a DDS worker); empty when unknown.
+  LatentActorDecoder(std::shared_ptr<agents::LatentRecurrentActor> net, int z_dim,
+                     std::optional<agents::CheckpointConfig> architecture = std::nullopt)
+      : net_(std::move(net)), z_dim_(z_dim), architecture_(std::move(architecture)) {}
   int z_dim() const override { return z_dim_; }
+  agents::LatentRecurrentActor& net() { return *net_; }
+  const std::optional<agents::CheckpointConfig>& architecture() const { return architecture_; }
   int hidden() const override { return net_->hidden(); }
   // Serialised: the network keeps per-call caches, and several partners (e.g. decoded partners with
   // different z) may share one decoder within a rollout.
@@ -117,6 +123,7 @@ class LatentActorDecoder : public LatentDecoder {
  private:
   std::shared_ptr<agents::LatentRecurrentActor> net_;
   int z_dim_;
+  std::optional<agents::CheckpointConfig> architecture_;
   std::shared_ptr<std::mutex> mu_ = std::make_shared<std::mutex>();
 };
 
@@ -126,6 +133,7 @@ class LatentPartner : public PartnerPolicy {
   std::string name() const override { return name_; }
   Observation observation() const override { return Observation::kLossless; }
   int z_dim() const override { return decoder_->z_dim(); }
+  const std::shared_ptr<LatentDecoder>& decoder() const { return decoder_; }
   std::unique_ptr<PartnerGroup> Begin(const overcooked::Layout& layout, const std::vector<int>& seats,
                                       const std::vector<std::vector<float>>& z) const override;
   void Act(const PartnerStep& step, PartnerGroup& group, Rng& rng, int* actions) override;
@@ -149,6 +157,7 @@ class FixedLatentPartner : public PartnerPolicy {
     inner_.Act(step, group, rng, actions);
   }
   const std::vector<float>& z() const { return z_; }
+  const std::shared_ptr<LatentDecoder>& decoder() const { return inner_.decoder(); }
 
  private:
   LatentPartner inner_;

@@ -132,8 +132,6 @@ std::vector<EvalPartner> HeldOutPartners(const Population& p) {
 CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec, int threads, int64_t iterations,
                                  const std::function<void(const std::string&)>& log, bool tty,
                                  RolloutCollector* collector) {
-  if (collector && spec && LatentMethod(spec->method))
-    throw InputError(spec->method + ": its partners are VAE decoders, which DDS workers do not run (yet); train it in-process");
   RunDirectory run = spec ? RunDirectory::Create(dir, CooperatorInfo(*spec)) : RunDirectory::Open(dir);
   const json& info = run.info();
   const std::string method = info.value("method", std::string());
@@ -186,8 +184,6 @@ CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec
       throw InputError(dir.string() + " rolls out unsharded: rollouts on workers need a run with rollout_shards");
     if (cfg.matmul != "fp32")
       throw InputError("rollouts on workers are fp32; the run in " + dir.string() + " trains with matmul " + cfg.matmul);
-    if (LatentMethod(method))
-      throw InputError(method + ": its partners are VAE decoders, which DDS workers do not run (yet); train it in-process");
     static_cast<MappoTrainer&>(*trainer).set_collector(collector);
   }
   DriveOptions o;

@@ -113,12 +113,13 @@ std::vector<ShardOutput> LocalCollector::Collect(const CollectJob& job) {
   std::vector<ShardOutput> out;
   out.reserve(job.orders.size());
   const LearnerNets nets{job.actor ? job.actor->recurrent() : nullptr, job.critic};
+  const LearnerNets* learner = job.actor ? &nets : nullptr;
   for (const ShardOrder& o : job.orders) {
     const int n = static_cast<int>(o.plan.seats.size());
     auto& engine = engines_[n];
     if (!engine || &engine->layout() != job.layout || engine->horizon() != job.horizon)
       engine = std::make_unique<RolloutEngine>(*job.layout, n, job.horizon, pool_);
-    out.push_back(RunShard(*engine, o, job.partners, &nets, job.options));
+    out.push_back(RunShard(*engine, o, job.partners, learner, job.options));
   }
   return out;
 }

@@ -49,7 +49,7 @@ RolloutResult MergeShards(std::vector<ShardOutput>& outputs, const std::vector<S
 // One iteration's rollout work: the learner's weights of one version, the partners, the options.
 struct CollectJob {
   uint64_t policy_version = 0;  // bumped by every update (the iteration count)
-  agents::ActorNetwork* actor = nullptr;
+  agents::ActorNetwork* actor = nullptr;   // null: no learner seat (e.g. a partner's own self-play)
   agents::RecurrentNet* critic = nullptr;
   std::vector<PartnerPolicy*> partners;
   RolloutOptions options;

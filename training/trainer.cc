@@ -131,18 +131,7 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   st.shaping_factor = ro.shaping_factor;
   const LearnerNets nets = mappo_->nets();
   if (config_.rollout_shards > 0) {
-    CollectJob job;
-    job.policy_version = static_cast<uint64_t>(iteration_);
-    job.actor = &mappo_->actor();
-    job.critic = nets.critic;
-    job.partners = partners;
-    job.options = ro;
-    job.layout = &layout_;
-    job.horizon = config_.episode_length;
-    job.orders = SplitPlan(plan, config_.rollout_shards, rng);
-    if (!collector_ && !local_) local_ = std::make_unique<LocalCollector>(pool_.get());
-    std::vector<ShardOutput> outputs = (collector_ ? collector_ : local_.get())->Collect(job);
-    last_ = MergeShards(outputs, job.orders, &buffer_);
+    last_ = RunSharded(plan, partners, true, &buffer_, ro, rng);
     st.extra["rollout_shards"] = config_.rollout_shards;
   } else {
     last_ = engine_->Run(plan, partners, &nets, &buffer_, ro, rng);
@@ -161,6 +150,25 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   st.iteration = iteration_;
   st.env_steps = env_steps_;
   return st;
+}
+
+RolloutResult MappoTrainer::RunSharded(const EpisodePlan& plan, const std::vector<PartnerPolicy*>& partners,
+                                       bool with_learner, TrajectoryBuffer* buffer, const RolloutOptions& options,
+                                       Rng& rng) {
+  CollectJob job;
+  job.policy_version = static_cast<uint64_t>(iteration_);
+  if (with_learner) {
+    job.actor = &mappo_->actor();
+    job.critic = mappo_->nets().critic;
+  }
+  job.partners = partners;
+  job.options = options;
+  job.layout = &layout_;
+  job.horizon = config_.episode_length;
+  job.orders = SplitPlan(plan, config_.rollout_shards, rng);
+  if (!collector_ && !local_) local_ = std::make_unique<LocalCollector>(pool_.get());
+  std::vector<ShardOutput> outputs = (collector_ ? collector_ : local_.get())->Collect(job);
+  return MergeShards(outputs, job.orders, with_learner ? buffer : nullptr);
 }
 
 void MappoTrainer::SaveState(const std::string& dir) {

@@ -97,6 +97,10 @@ class MappoTrainer : public Trainer {
   std::unique_ptr<nn::ScopedGemmPrecision> ScopePrecision(IterationStats& st);
   RolloutOptions CurrentRolloutOptions(const std::vector<float>& id_planes) const;
   static void TallyRollout(const RolloutResult& r, IterationStats& st);
+  // A rollout in config rollout_shards shards (> 0) through the collector (or in-process): the
+  // shards' streams drawn from rng. learner may be null (no learner seat: buffer unused).
+  RolloutResult RunSharded(const EpisodePlan& plan, const std::vector<PartnerPolicy*>& partners, bool with_learner,
+                           TrajectoryBuffer* buffer, const RolloutOptions& options, Rng& rng);
   static void TallyUpdate(const MappoStats& ms, IterationStats& st);
   // Extra state an algorithm keeps in trainer.json.
   virtual nlohmann::json ExtraState() const { return nlohmann::json::object(); }

@@ -813,7 +813,8 @@ LoadedVae LoadVae(const fs::path& dir, double kappa) {
   v.model = std::make_shared<VaeModel>(info.config, layout.width(), layout.height());
   v.model->LoadState(nn::ReadSafetensors((dir / "models" / EpochName(v.epoch) / "vae.safetensors").string()).tensors);
   std::shared_ptr<agents::LatentRecurrentActor> dec(v.model, &v.model->decoder());
-  v.decoder = std::make_shared<LatentActorDecoder>(dec, v.model->z_dim());
+  v.decoder = std::make_shared<LatentActorDecoder>(dec, v.model->z_dim(),
+                                                   DecoderConfig(v, std::vector<float>(v.model->z_dim(), 0.f), dir.string()));
   return v;
 }
 
@@ -851,11 +852,7 @@ std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<Part
   return z;
 }
 
-void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const std::string& dir,
-                        const std::string& source) {
-  if (static_cast<int>(z.size()) != vae.model->z_dim())
-    throw InputError("decoded partner: z has " + std::to_string(z.size()) + " values, the VAE's z_dim is " +
-                     std::to_string(vae.model->z_dim()));
+agents::CheckpointConfig DecoderConfig(const LoadedVae& vae, const std::vector<float>& z, const std::string& source) {
   agents::CheckpointConfig c;
   c.type = "latent";
   c.width = vae.model->width();
@@ -870,7 +867,15 @@ void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const
   c.algorithm = "vae";
   c.z = z;
   c.metrics_json = json{{"vae", source}, {"kappa", vae.kappa}, {"epoch", vae.epoch}}.dump();
-  agents::ActorNetwork a(c);
+  return c;
+}
+
+void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const std::string& dir,
+                        const std::string& source) {
+  if (static_cast<int>(z.size()) != vae.model->z_dim())
+    throw InputError("decoded partner: z has " + std::to_string(z.size()) + " values, the VAE's z_dim is " +
+                     std::to_string(vae.model->z_dim()));
+  agents::ActorNetwork a(DecoderConfig(vae, z, source));
   a.module().LoadState(vae.model->decoder().State());
   ReplaceDirectory(dir, [&](const std::string& tmp) { agents::SaveCheckpoint(tmp, a); });
 }

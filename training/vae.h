@@ -167,6 +167,8 @@ std::vector<float> EncodePolicy(const LoadedVae& vae, const std::shared_ptr<Part
 // Writes a decoded partner — the VAE's decoder with a fixed z — as an ordinary checkpoint
 // directory (architecture type "latent"), so goat eval, the server and the trainers load it like
 // any other agent.
+// The decoder with a fixed z as a checkpoint config (architecture type "latent").
+agents::CheckpointConfig DecoderConfig(const LoadedVae& vae, const std::vector<float>& z, const std::string& source);
 void SaveDecodedPartner(const LoadedVae& vae, const std::vector<float>& z, const std::string& dir,
                         const std::string& source);
 // Draws from the prior N(0, I).

@@ -211,7 +211,7 @@ void RolloutClient::Send(const OrderMsg& m) {
   goat_dds_RolloutOrder o{};
   Copy(o.run, m.run);
   o.shard = m.shard;
-  o.iteration = m.iteration;
+  o.job = m.job;
   o.attempt = m.attempt;
   Copy(o.worker, m.worker);
   Copy(o.layout, m.layout);
@@ -269,7 +269,7 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
   ResultMsg m;
   m.run = Str(r.run);
   m.shard = r.shard;
-  m.iteration = r.iteration;
+  m.job = r.job;
   m.attempt = r.attempt;
   m.worker = Str(r.worker);
   m.error = Str(r.error);
@@ -413,7 +413,7 @@ std::optional<OrderMsg> ReadOrder(const goat_dds_RolloutOrder& o) {
   OrderMsg m;
   m.run = Str(o.run);
   m.shard = o.shard;
-  m.iteration = o.iteration;
+  m.job = o.job;
   m.attempt = o.attempt;
   m.worker = Str(o.worker);
   m.layout = Str(o.layout);
@@ -440,7 +440,8 @@ std::optional<OrderMsg> ReadOrder(const goat_dds_RolloutOrder& o) {
   for (uint32_t i = 0; i < o.partners._length; ++i) {
     const goat_dds_PartnerSpec& p = o.partners._buffer[i];
     m.partners.push_back({Str(p.name), Str(p.kind), Str(p.spec), p.version});
-    if (m.partners.back().kind != "scripted" && m.partners.back().kind != "network") return std::nullopt;
+    const std::string& kind = m.partners.back().kind;
+    if (kind != "scripted" && kind != "network" && kind != "latent" && kind != "latent_fixed") return std::nullopt;
   }
   m.seats = Vec<int>(o.seats);
   for (int s : m.seats)
@@ -455,7 +456,7 @@ void WriteResult(dds_entity_t writer, const ResultMsg& m) {
   goat_dds_RolloutResult r{};
   Copy(r.run, m.run);
   r.shard = m.shard;
-  r.iteration = m.iteration;
+  r.job = m.job;
   r.attempt = m.attempt;
   Copy(r.worker, m.worker);
   r.error = const_cast<char*>(m.error.c_str());
@@ -552,14 +553,14 @@ void RolloutServer::Loop() {
     };
     for (size_t k = 0; k < pending_.size() && !stop_;) {
       const OrderMsg& o = pending_[k];
-      auto it = weights_.find(o.policy);
+      auto it = o.policy.empty() ? weights_.end() : weights_.find(o.policy);
       if (it != weights_.end() && it->second.version > o.policy_version) {
         pending_.erase(pending_.begin() + static_cast<long>(k));  // superseded: the trainer moved on
         continue;
       }
-      bool ready = it != weights_.end() && it->second.version == o.policy_version;
+      bool ready = o.policy.empty() || (it != weights_.end() && it->second.version == o.policy_version);
       for (const auto& p : o.partners)
-        if (p.kind == "network" && !lookup(p.spec, p.version)) ready = false;
+        if (p.kind != "scripted" && !lookup(p.spec, p.version)) ready = false;
       if (!ready) {
         ++k;
         continue;
@@ -573,7 +574,7 @@ void RolloutServer::Loop() {
       }
       r.run = o.run;
       r.shard = o.shard;
-      r.iteration = o.iteration;
+      r.job = o.job;
       r.attempt = o.attempt;
       r.worker = worker_;
       try {

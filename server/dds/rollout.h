@@ -36,14 +36,14 @@ struct WeightsMsg {
 };
 
 struct PartnerSpecMsg {
-  std::string name, kind, spec;  // kind: "scripted" (spec = agent spec) or "network" (spec = weights key)
+  std::string name, kind, spec;  // kind: "scripted" (spec = agent spec), "network", "latent", "latent_fixed" (spec = weights key)
   uint64_t version = 0;
 };
 
 struct OrderMsg {
   std::string run;
   int shard = 0;
-  uint64_t iteration = 0;
+  uint64_t job = 0;
   int attempt = 0;
   std::string worker;
   std::string layout;
@@ -72,7 +72,7 @@ struct OutcomeMsg {
 struct ResultMsg {
   std::string run;
   int shard = 0;
-  uint64_t iteration = 0;
+  uint64_t job = 0;
   int attempt = 0;
   std::string worker;
   std::string error;

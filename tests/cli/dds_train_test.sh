@@ -26,16 +26,16 @@ pids+=($!)
 "$goat" train sp --preset "$work/preset.json" --seed 5 --workers dds:2 --dds-domain $domain --rollout-shards 4 \
   --iterations $iters --out "$work/remote" > "$work/remote.json" 2> "$work/remote.log" &
 trainer=$!; pids+=($trainer)
-# Kill `first` as soon as it starts an order of iteration 2 (the version after two updates).
+# Kill `first` as soon as it starts an order of policy version 2 (the weights after two updates).
 killed=""
 for _ in $(seq 1500); do
-  if grep -q "iteration 2 attempt [0-9]*: start" "$work/first.log"; then
+  if grep -q "(policy version 2) attempt [0-9]*: start" "$work/first.log"; then
     kill -9 $first; killed=yes; break
   fi
   kill -0 $trainer 2>/dev/null || break
   sleep 0.02
 done
-[ -n "$killed" ] || fail "worker first never started an order of iteration 2: $(cat "$work/first.log") $(cat "$work/remote.log")"
+[ -n "$killed" ] || fail "worker first never started an order of policy version 2: $(cat "$work/first.log") $(cat "$work/remote.log")"
 "$goat" worker --domain $domain --rollouts --verbose --name third 2> "$work/third.log" &
 pids+=($!)
 wait $trainer || fail "the distributed run failed: $(cat "$work/remote.log")"

@@ -20,6 +20,7 @@
 #include "server/dds/rollout.h"
 #include "game/overcooked.h"
 #include "training/config.h"
+#include "training/latent.h"
 #include "training/self_play.h"
 
 namespace goat::cli {
@@ -168,6 +169,50 @@ TEST(DdsRollouts, PoolPartnersTravelAndASilentWorkersOrderIsReissued) {
   EXPECT_TRUE(hung.load());
   EXPECT_GE(collector.stats().reissued, 1u);
   EXPECT_EQ(collector.stats().shards_by_worker.count("w2"), 0u);
+}
+
+// A VAE-decoder stand-in that knows its architecture (as LoadVae's decoders do).
+std::shared_ptr<training::LatentDecoder> Decoder() {
+  agents::CheckpointConfig c;
+  c.type = "latent";
+  c.width = 5;
+  c.height = 4;
+  c.hidden = 8;
+  c.conv = {4, 4, 4};
+  c.layout = "cramped_room";
+  c.z.assign(3, 0.f);
+  auto actor = std::make_shared<agents::ActorNetwork>(c);
+  Rng rng(5);
+  actor->Init(rng);
+  return std::make_shared<training::LatentActorDecoder>(
+      std::shared_ptr<agents::LatentRecurrentActor>(actor, actor->latent()), 3, c);
+}
+
+TEST(DdsRollouts, GoatsPartnerSelfPlayAndCrossPlayRunOnWorkersWithTheSameNumbers) {
+  training::TrainConfig cfg = SmallConfig();
+  cfg.placement_bonus = 0;
+  auto dec = Decoder();
+  training::GoatTrainer local(cfg, "cramped_room", 3, dec, training::AdversaryOptions{});
+  std::vector<training::IterationStats> want;
+  for (int i = 0; i < 2; ++i) want.push_back(local.Iterate());
+
+  dds::Domain d(DomainFor(13));
+  Worker w1(d, "w1"), w2(d, "w2");
+  DdsCollectorOptions o;
+  o.workers = 2;
+  o.wait_s = 20;
+  DdsCollector collector(d, o);
+  training::GoatTrainer remote(cfg, "cramped_room", 3, dec, training::AdversaryOptions{});
+  remote.set_collector(&collector);
+  for (int i = 0; i < 2; ++i) {
+    const training::IterationStats got = remote.Iterate();
+    EXPECT_EQ(got.sparse_return, want[i].sparse_return);
+    EXPECT_EQ(got.policy_loss, want[i].policy_loss);
+    EXPECT_EQ(got.extra.dump(), want[i].extra.dump());  // the adversary's regret figures and latents
+  }
+  ExpectSameWeights(local.actor(), remote.actor());
+  // Two collections per iteration (the partner's self-play, then the cross-play), two shards each.
+  EXPECT_EQ(collector.stats().results, 8u);
 }
 
 TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
