@@ -14,6 +14,7 @@
 #include "game/rng.h"
 #include "game/state_json.h"
 #include "goat_dds.h"
+#include "server/dds/internal.h"
 
 namespace goat::dds {
 
@@ -28,28 +29,12 @@ constexpr const char* kWeightsTopic = "goat_policy_weights";
 constexpr const char* kOrderTopic = "goat_rollout_order";
 constexpr const char* kResultTopic = "goat_rollout_result";
 
-void Check(dds_return_t rc, const char* what) {
-  if (rc < 0) throw InputError(std::string("Cyclone DDS: ") + what + ": " + dds_strretcode(rc));
-}
+using internal::Check;
+using internal::Copy;
+using internal::Str;
 
-dds_qos_t* Qos(int depth) {
-  dds_qos_t* q = dds_create_qos();
-  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_MSECS(100));
-  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, depth);
-  return q;
-}
+dds_qos_t* Qos(int depth) { return internal::Qos(depth, false, DDS_MSECS(100)); }
 
-template <size_t N>
-void Copy(char (&dst)[N], const std::string& s) {
-  const size_t n = std::min(s.size(), N - 1);
-  std::memcpy(dst, s.data(), n);
-  dst[n] = '\0';
-}
-
-template <size_t N>
-std::string Str(const char (&src)[N]) {
-  return std::string(src, strnlen(src, N));
-}
 
 }  // namespace
 

@@ -9,6 +9,7 @@
 
 #include "game/check.h"
 #include "goat_dds.h"
+#include "server/dds/internal.h"
 
 namespace goat::dds {
 
@@ -16,33 +17,15 @@ namespace {
 
 constexpr size_t kMaxElements = size_t{1} << 31;  // a result's arrays; past it a sample is malformed
 
-void Check(dds_return_t rc, const char* what) {
-  if (rc < 0) throw InputError(std::string("Cyclone DDS: ") + what + ": " + dds_strretcode(rc));
-}
+using internal::Check;
+using internal::Copy;
+using internal::Str;
 
-// Reliable, the newest `depth` samples per instance; transient-local keeps them for readers that
-// match later (weights and orders for a worker that joins after they were sent).
-dds_qos_t* Qos(int depth, bool transient_local) {
-  dds_qos_t* q = dds_create_qos();
-  dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(30));
-  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, depth);
-  if (transient_local) dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
-  return q;
-}
+// Transient-local for weights and orders: a worker that joins after they were sent gets them.
+// Large samples may block a writer until acknowledged: up to 30 s.
+dds_qos_t* Qos(int depth, bool transient_local) { return internal::Qos(depth, transient_local, DDS_SECS(30)); }
 
-template <size_t N>
-void Copy(char (&dst)[N], const std::string& s) {
-  const size_t n = std::min(s.size(), N - 1);
-  std::memcpy(dst, s.data(), n);
-  dst[n] = '\0';
-}
 
-template <size_t N>
-std::string Str(const char (&src)[N]) {
-  return std::string(src, strnlen(src, N));
-}
-
-std::string Str(const char* s) { return s ? std::string(s) : std::string(); }
 
 // A sequence field pointing at a vector's storage (not owned: written before the vector goes).
 template <class Seq, class T>
