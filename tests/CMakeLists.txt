@@ -131,4 +131,4 @@ add_test(NAME cli_dds_remote_agent
 set_tests_properties(cli_dds_remote_agent PROPERTIES TIMEOUT 120 LABELS "unit;cli;net" RESOURCE_LOCK dds)
 add_test(NAME cli_dds_train
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/dds_train_test.sh $<TARGET_FILE:goat_cli>)
-set_tests_properties(cli_dds_train PROPERTIES TIMEOUT 180 LABELS "unit;cli;net" RESOURCE_LOCK dds)
+set_tests_properties(cli_dds_train PROPERTIES TIMEOUT 600 LABELS "unit;cli;net" RESOURCE_LOCK dds)

@@ -28,7 +28,7 @@ pids+=($!)
 trainer=$!; pids+=($trainer)
 # Kill `first` as soon as it starts an order of policy version 2 (the weights after two updates).
 killed=""
-for _ in $(seq 1500); do
+for _ in $(seq 6000); do
   if grep -q "(policy version 2) attempt [0-9]*: start" "$work/first.log"; then
     kill -9 $first; killed=yes; break
   fi

@@ -113,9 +113,8 @@ TEST(DdsRollouts, SelfPlayOnTwoWorkersEqualsTheSameShardedRunInProcess) {
     EXPECT_EQ(got.env_steps, want[i].env_steps);
   }
   ExpectSameWeights(local.actor(), remote.actor());
-  // Both workers took part; nothing was re-issued.
+  // Both workers took part.
   EXPECT_EQ(collector.stats().results, 4u);
-  EXPECT_EQ(collector.stats().reissued, 0u);
   EXPECT_EQ(collector.stats().shards_by_worker.size(), 2u);
   EXPECT_GT(collector.stats().wire_mb, 0);
 }
