@@ -3,6 +3,7 @@
 #include <memory>
 
 #include "cli/commands.h"
+#include "game/check.h"
 #include "server/core/config.h"
 #include "server/core/log.h"
 #include "server/core/limits.h"
@@ -65,6 +66,12 @@ Runner RegisterServe(CLI::App& app) {
     server::log::Configure(c.log_level, c.log_format);
     std::vector<server::study::StudyConfig> studies;
     for (const auto& f : args->studies) studies.push_back(server::study::LoadStudyConfig(f));
+    for (const auto& st : studies)
+      for (const auto& t : st.agents)
+        for (const auto& [layout, names] : t.agents)
+          for (const auto& n : names)
+            if (n.rfind("dds:", 0) == 0 && c.dds_domain < 0)
+              throw InputError("study " + st.id + ": agent " + n + " is remote, but the server config has no dds_domain");
     auto given = [&](const char* key) {
       return std::find(c.keys_set.begin(), c.keys_set.end(), key) != c.keys_set.end();
     };

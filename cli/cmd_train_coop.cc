@@ -39,6 +39,7 @@ int RunCoop(const CoopArgs& a) {
   spec.regularise = !a.faithful;
   if (!a.resume) {
     training::TrainConfig cfg = training::LoadTrainConfig(spec.preset);
+    if (!spec.matmul.empty()) cfg.matmul = spec.matmul;
     ChooseShards(cfg, a.w);
     spec.rollout_shards = cfg.rollout_shards;
   } else if (a.w.rollout_shards >= 0) {

@@ -6,6 +6,7 @@
 #include <set>
 #include <thread>
 
+#include "agents/nn/gemm.h"
 #include "agents/nn/safetensors.h"
 #include "game/check.h"
 #include "game/literal.h"
@@ -56,35 +57,60 @@ std::map<std::string, nn::Tensor> Unprefixed(const std::map<std::string, nn::Ten
   return out;
 }
 
-// A worker's result → the trainer's shard output (sizes were checked on receipt).
-training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
+// A worker's result → the trainer's shard output, checked against what was ordered (the columns
+// the plan's learner seats give, the episode length, the layout's size, the networks' sizes)
+// before its planes are unpacked. Throws InputError naming what differs.
+training::ShardOutput ToShard(dds::ResultMsg& r, const training::ShardOrder& order, const training::CollectJob& job) {
+  const std::string who = "worker " + r.worker + ", shard " + std::to_string(order.index) + ": ";
+  const int E = static_cast<int>(order.plan.seats.size());
+  std::vector<int> env, seat, partner;
+  for (int e = 0; e < E; ++e)
+    for (int s = 0; s < 2; ++s)
+      if (order.plan.seats[e][s] == training::kLearner) {
+        env.push_back(e);
+        seat.push_back(s);
+        const int other = order.plan.seats[e][1 - s];
+        partner.push_back(other == training::kLearner ? training::kSelfPartner : other);
+      }
+  const int N = static_cast<int>(env.size());
+  if (static_cast<int>(r.outcomes.size()) != E)
+    throw InputError(who + std::to_string(r.outcomes.size()) + " environments returned, " + std::to_string(E) + " ordered");
   training::ShardOutput out;
-  if (static_cast<int>(r.outcomes.size()) != env_count)
-    throw InputError("worker " + r.worker + ": " + std::to_string(r.outcomes.size()) + " environments returned, " +
-                     std::to_string(env_count) + " ordered");
-  for (const auto& o : r.outcomes) {
-    training::EnvOutcome e;
-    e.seats = {o.seat0, o.seat1};
-    e.sparse = o.sparse;
-    e.shaped = {o.shaped0, o.shaped1};
-    e.deliveries = o.deliveries;
-    out.result.envs.push_back(e);
+  for (int e = 0; e < E; ++e) {
+    const dds::OutcomeMsg& o = r.outcomes[e];
+    if (o.seat0 != order.plan.seats[e][0] || o.seat1 != order.plan.seats[e][1])
+      throw InputError(who + "environment " + std::to_string(e) + " was played with other seats");
+    training::EnvOutcome x;
+    x.seats = {o.seat0, o.seat1};
+    x.sparse = o.sparse;
+    x.shaped = {o.shaped0, o.shaped1};
+    x.deliveries = o.deliveries;
+    out.result.envs.push_back(x);
   }
+  const size_t joint = job.options.record_actions ? static_cast<size_t>(job.horizon) * E * 2 : 0;
+  if (r.joint_actions.size() != joint) throw InputError(who + "recorded actions of the wrong length");
   out.result.inference_s = r.inference_s;
   out.result.env_steps = r.env_steps;
   out.result.actions = std::move(r.joint_actions);
-  if (r.columns == 0) return out;
+  if (r.columns != N) throw InputError(who + std::to_string(r.columns) + " columns, the plan has " + std::to_string(N));
+  if (N == 0) return out;
+  const int critic_channels = job.critic ? job.critic->config().channels : 0;
+  const int hidden_actor = job.actor ? job.actor->config().hidden : 0;
+  const int hidden_critic = job.critic ? job.critic->config().hidden : 0;
+  if (r.steps != job.horizon || r.chunk_length != job.options.chunk_length || r.width != job.layout->width() ||
+      r.height != job.layout->height() || r.channels != static_cast<int>(ov::kLosslessChannels) ||
+      r.critic_channels != critic_channels || r.env != env || r.seat != seat || r.partner != partner ||
+      (job.options.recurrent && (r.hidden_actor != hidden_actor || r.hidden_critic != hidden_critic ||
+                                 r.h_actor.empty())) ||
+      (!job.options.recurrent && !r.h_actor.empty()))
+    throw InputError(who + "its buffer does not have the ordered layout");
   training::TrajectoryBuffer& b = out.buffer;
-  const int T = r.steps, N = r.columns;
+  const int T = r.steps;
   b.Allocate(T, N, r.width, r.height, r.critic_channels, r.chunk_length, !r.h_actor.empty());
-  if (r.channels != b.obs.dim(3)) throw InputError("worker " + r.worker + ": observation planes differ");
+  if (!dds::UnpackObservations(r, b.obs, b.critic_obs)) throw InputError(who + "its observation planes do not unpack");
   b.env = r.env;
   b.seat = r.seat;
   b.partner = r.partner;
-  if (r.obs.shape() != b.obs.shape() || r.critic_obs.shape() != b.critic_obs.shape())
-    throw InputError("worker " + r.worker + ": observation shapes differ from the buffer's");
-  b.obs = std::move(r.obs);
-  b.critic_obs = std::move(r.critic_obs);
   b.actions = r.actions;
   b.log_probs = r.log_probs;
   b.values = r.values;
@@ -98,6 +124,8 @@ training::ShardOutput ToShard(dds::ResultMsg& r, int env_count) {
     std::copy_n(r.h_critic.begin() + static_cast<long>(c * N * r.hidden_critic), N * r.hidden_critic,
                 b.h_critic[c].data());
   }
+  for (int a : b.actions)
+    if (a < 0 || a > 5) throw InputError(who + "an action out of range");
   return out;
 }
 
@@ -149,14 +177,14 @@ DdsCollector::DdsCollector(dds::Domain& domain, DdsCollectorOptions options)
   if (options_.workers < 1) throw InputError("--workers dds:N: N must be at least 1");
 }
 
-dds::PartnerSpecMsg DdsCollector::Describe(training::PartnerPolicy* p, int k) {
+dds::PartnerSpecMsg DdsCollector::Describe(training::PartnerPolicy* p) {
   auto it = partners_.find(p);
   if (it != partners_.end()) return it->second;
   dds::PartnerSpecMsg spec;
   spec.name = p->name();
   if (auto* net = dynamic_cast<training::NetworkPartner*>(p)) {
     spec.kind = "network";
-    spec.spec = client_.run() + "/partner/" + std::to_string(k);
+    spec.spec = client_.run() + "/partner/" + std::to_string(partner_keys_++);
     spec.version = 1;
     dds::WeightsMsg w;
     w.key = spec.spec;
@@ -174,7 +202,7 @@ dds::PartnerSpecMsg DdsCollector::Describe(training::PartnerPolicy* p, int k) {
     agents::CheckpointConfig c = *dec->architecture();
     if (fixed) c.z = fixed->z();
     spec.kind = fixed ? "latent_fixed" : "latent";
-    spec.spec = client_.run() + "/partner/" + std::to_string(k);
+    spec.spec = client_.run() + "/partner/" + std::to_string(partner_keys_++);
     spec.version = 1;
     dds::WeightsMsg w;
     w.key = spec.spec;
@@ -236,7 +264,7 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
     published_ = job.policy_version;
   }
   std::vector<dds::PartnerSpecMsg> partners;
-  for (size_t k = 0; k < job.partners.size(); ++k) partners.push_back(Describe(job.partners[k], static_cast<int>(k)));
+  for (size_t k = 0; k < job.partners.size(); ++k) partners.push_back(Describe(job.partners[k]));
   std::vector<dds::OrderMsg> orders(K);
   for (int k = 0; k < K; ++k) {
     const training::ShardOrder& s = job.orders[k];
@@ -280,28 +308,42 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
     waited_ = true;
   }
 
+  client_.set_job(number);
   std::vector<training::ShardOutput> outputs(K);
   std::vector<bool> done(K, false);
   std::vector<std::string> assigned(K);
+  std::vector<int> failures(K, 0);
+  std::vector<Clock::time_point> sent(K);
   std::deque<int> queue;
+  // Back to the queue, counted: a silent or failed worker, or an order past its deadline.
+  auto reissue = [&](int k, const std::string& why) {
+    if (options_.log)
+      options_.log("rollout " + why + ": shard " + std::to_string(k) + " of job " + std::to_string(number) +
+                   " (policy version " + std::to_string(job.policy_version) + ") re-issued\n");
+    assigned[k].clear();
+    ++orders[k].attempt;
+    ++stats_.reissued;
+    queue.push_front(k);
+  };
   for (int k = 0; k < K; ++k) queue.push_back(k);
   int remaining = K;
   auto no_worker_since = Clock::now();
   bool no_worker = false;
   while (remaining > 0) {
     const auto live = client_.Workers(options_.dead_ms);
-    // Orders of workers that went silent go back to the queue (front: they are the oldest).
-    for (int k = K - 1; k >= 0; --k)
-      if (!done[k] && !assigned[k].empty() && !live.count(assigned[k])) {
-        if (options_.log)
-          options_.log("rollout worker " + assigned[k] + " is gone: shard " + std::to_string(k) + " of job " +
-                       std::to_string(number) + " (policy version " + std::to_string(job.policy_version) +
-                       ") re-issued\n");
-        assigned[k].clear();
-        ++orders[k].attempt;
-        ++stats_.reissued;
-        queue.push_front(k);
-      }
+    // Orders of workers that went silent, or that are past their deadline (a worker that beats
+    // but does not answer), go back to the queue (front: they are the oldest).
+    for (int k = K - 1; k >= 0; --k) {
+      if (done[k] || assigned[k].empty()) continue;
+      if (!live.count(assigned[k]))
+        reissue(k, "worker " + assigned[k] + " is gone");
+      else if (std::chrono::duration<double>(Clock::now() - sent[k]).count() > options_.order_timeout_s)
+        reissue(k, "worker " + assigned[k] + " did not answer within " + std::to_string(options_.order_timeout_s) + " s");
+    }
+    for (const auto& [name, info] : live)
+      if (info.gemm != nn::GemmKernel() && warned_gemm_.insert(name).second && options_.log)
+        options_.log("warning: rollout worker " + name + " multiplies with the " + info.gemm + " kernel, this process with " +
+                     nn::GemmKernel() + ": its shards may differ from a local run in the last bits\n");
     if (live.empty()) {
       if (!no_worker) no_worker_since = Clock::now();
       no_worker = true;
@@ -322,14 +364,32 @@ std::vector<training::ShardOutput> DdsCollector::Collect(const training::Collect
       queue.pop_front();
       orders[k].worker = best->first;
       assigned[k] = best->first;
+      sent[k] = Clock::now();
       client_.Send(orders[k]);
       ++stats_.orders;
       ++best->second;
     }
     for (dds::ResultMsg& r : client_.Take(100000)) {
       if (r.job != number || r.shard < 0 || r.shard >= K || done[r.shard]) continue;
-      if (!r.error.empty()) throw InputError("rollout shard " + std::to_string(r.shard) + ": " + r.error);
-      outputs[r.shard] = ToShard(r, static_cast<int>(job.orders[r.shard].plan.seats.size()));
+      // A failed or unusable result: another attempt (elsewhere if another worker is up), and the
+      // run stops with the error after the third failure of one shard.
+      std::string error = r.error;
+      if (error.empty()) {
+        try {
+          outputs[r.shard] = ToShard(r, job.orders[r.shard], job);
+        } catch (const std::exception& e) {
+          error = e.what();
+        }
+      }
+      if (!error.empty()) {
+        if (++failures[r.shard] >= 3)
+          throw InputError("rollout shard " + std::to_string(r.shard) + " failed 3 times; last: " + error);
+        if (assigned[r.shard] == r.worker || assigned[r.shard].empty()) {
+          std::erase(queue, r.shard);
+          reissue(r.shard, "result of worker " + r.worker + " unusable (" + error + ")");
+        }
+        continue;
+      }
       done[r.shard] = true;
       --remaining;
       ++stats_.results;
@@ -367,6 +427,7 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     if (L->num_players() != 2) throw InputError("rollouts need a two-player layout");
     // The learner of this version (none: no learner seat).
     Learner none;
+    if (st->learners.size() > 16 && !st->learners.count(o.policy)) st->learners.clear();
     Learner& learner = o.policy.empty() ? none : st->learners[o.policy];
     if (!o.policy.empty() && (!learner.actor || learner.version != o.policy_version)) {
       const dds::WeightsMsg* w = weights(o.policy, o.policy_version);
@@ -388,7 +449,8 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     std::vector<std::shared_ptr<training::PartnerPolicy>> held;
     std::vector<training::PartnerPolicy*> partners;
     for (const auto& p : o.partners) {
-      auto& slot = st->partners[{p.kind + ":" + p.spec, p.kind == "network" ? p.version : 0}];
+      if (st->partners.size() > 256) st->partners.clear();  // a long-lived worker serves many runs
+      auto& slot = st->partners[{p.kind + ":" + p.spec, p.kind == "scripted" ? 0 : p.version}];
       if (!slot) {
         if (p.kind == "scripted") {
           slot = std::make_shared<training::ScriptedPartner>(p.spec);
@@ -438,6 +500,7 @@ dds::RolloutHandler MakeRolloutHandler(int threads) {
     ro.chunk_length = o.chunk_length;
     ro.recurrent = o.recurrent;
     ro.record_actions = o.record_actions;
+    if (st->engines.size() > 16 && !st->engines.count({L.get(), o.env_count, o.steps})) st->engines.clear();
     auto& engine = st->engines[{L.get(), o.env_count, o.steps}];
     if (!engine) engine = std::make_unique<training::RolloutEngine>(*L, o.env_count, o.steps, st->pool.get());
     const training::LearnerNets nets{learner.actor ? learner.actor->recurrent() : nullptr, learner.critic.get()};

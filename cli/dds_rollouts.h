@@ -14,6 +14,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 
 #include "server/dds/rollout.h"
@@ -26,6 +27,7 @@ struct DdsCollectorOptions {
   int wait_s = 60;      // with no worker up for this long, Collect fails
   int dead_ms = 3000;   // a worker silent this long is gone: its orders are re-issued
   int per_worker = 2;   // orders outstanding per worker (the next one queued while one runs)
+  int order_timeout_s = 1800;  // an order unanswered this long by a live worker is re-issued
   std::function<void(const std::string&)> log;
 };
 
@@ -43,14 +45,16 @@ class DdsCollector : public training::RolloutCollector {
   const std::string& run() const { return client_.run(); }
 
  private:
-  dds::PartnerSpecMsg Describe(training::PartnerPolicy* p, int k);
+  dds::PartnerSpecMsg Describe(training::PartnerPolicy* p);
   void WaitForWorkers();
   dds::RolloutClient client_;
   DdsCollectorOptions options_;
   DdsCollectorStats stats_;
   bool waited_ = false;
   uint64_t jobs_ = 0;
-  std::optional<uint64_t> published_;  // the learner version last published  // Collect calls: each one's orders and results carry its number
+  std::optional<uint64_t> published_;  // the learner version last published
+  uint64_t partner_keys_ = 0;          // partners get fresh weights keys, never reused
+  std::set<std::string> warned_gemm_;  // Collect calls: each one's orders and results carry its number
   std::map<const training::PartnerPolicy*, dds::PartnerSpecMsg> partners_;
 };
 

@@ -34,10 +34,12 @@ int ParseWorkers(const std::string& w) {
 
 void ChooseShards(training::TrainConfig& cfg, const WorkerArgs& a) {
   const int workers = ParseWorkers(a.workers);
+  if (workers > 0 && cfg.matmul != "fp32")
+    throw InputError("--workers: rollouts on workers are fp32; this run would train with matmul \"" + cfg.matmul + "\"");
   if (a.rollout_shards >= 0) cfg.rollout_shards = a.rollout_shards;
   if (workers > 0 && cfg.rollout_shards == 0) {
-    int k = workers;
-    while (cfg.envs % k != 0) ++k;
+    int k = std::min(workers, cfg.envs);
+    while (cfg.envs % k != 0) ++k;  // ends at envs at the latest
     cfg.rollout_shards = k;
   }
   if (cfg.rollout_shards > 0 && cfg.envs % cfg.rollout_shards != 0)

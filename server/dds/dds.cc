@@ -7,8 +7,10 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <thread>
 
 #include "agents/agent.h"
+#include "agents/nn/gemm.h"
 #include "game/check.h"
 #include "game/overcooked.h"
 #include "game/rng.h"
@@ -297,6 +299,7 @@ void AgentWorker::Heartbeat() {
     h.threads = rollout_threads_;
     h.orders_done = orders_done_ ? orders_done_() : 0;
   }
+  Copy(h.gemm, nn::GemmKernel());
   dds_write(heartbeat_writer_, &h);
 }
 
@@ -307,13 +310,15 @@ void AgentWorker::Run() {
   constexpr int kMax = 32;
   void* samples[kMax];
   dds_sample_info_t infos[kMax];
-  int64_t last_beat = 0;
   std::map<std::pair<std::string, bool>, std::shared_ptr<const ov::Layout>> layouts;
-  while (!stop_) {
-    if (NowUs() - last_beat > 1000000) {
+  // Heartbeats on a thread of their own: a worker busy with requests or rollouts still beats.
+  std::thread beats([this] {
+    while (!stop_) {
       Heartbeat();
-      last_beat = NowUs();
+      for (int i = 0; i < 20 && !stop_; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
+  });
+  while (!stop_) {
     dds_attach_t triggered[1];
     dds_waitset_wait(ws, triggered, 1, DDS_MSECS(100));
     for (;;) {
@@ -375,6 +380,7 @@ void AgentWorker::Run() {
     // Seats of games not heard from for a minute are dropped (their games ended).
     if (seats_.size() > 4096) seats_.clear();
   }
+  beats.join();
   dds_delete(ws);
 }
 

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <unordered_map>
 
 #include "game/check.h"
 #include "goat_dds.h"
@@ -56,15 +57,19 @@ constexpr int kFloat32 = 0, kZeroRuns = 2, kFromCritic = 3;
 int Pack(const nn::Tensor& t, std::vector<uint8_t>& bytes) {
   const float* v = t.data();
   const size_t n = static_cast<size_t>(t.size());
-  std::vector<uint32_t> table;  // bit patterns of the distinct non-zero values
+  std::vector<uint32_t> table;                  // bit patterns of the distinct non-zero values
+  std::unordered_map<uint32_t, uint8_t> index;  // bits → 1 + position in the table
   bool small = true;
   for (size_t i = 0; i < n && small; ++i) {
     if (v[i] == 0) continue;
     uint32_t bits;
     std::memcpy(&bits, v + i, 4);
-    if (std::find(table.begin(), table.end(), bits) == table.end()) {
-      if (table.size() == 255) small = false;
-      else table.push_back(bits);
+    if (index.count(bits)) continue;
+    if (table.size() == 255) {
+      small = false;
+    } else {
+      table.push_back(bits);
+      index[bits] = static_cast<uint8_t>(table.size());
     }
   }
   bytes.clear();
@@ -78,6 +83,8 @@ int Pack(const nn::Tensor& t, std::vector<uint8_t>& bytes) {
   for (uint32_t bits : table)
     for (int k = 0; k < 4; ++k) bytes.push_back(static_cast<uint8_t>(bits >> (8 * k)));
   uint64_t zeros = 0;
+  uint32_t last_bits = 0;
+  uint8_t last_index = 0;
   for (size_t i = 0; i < n; ++i) {
     if (v[i] == 0) {
       ++zeros;
@@ -85,9 +92,13 @@ int Pack(const nn::Tensor& t, std::vector<uint8_t>& bytes) {
     }
     uint32_t bits;
     std::memcpy(&bits, v + i, 4);
+    if (last_index == 0 || bits != last_bits) {
+      last_bits = bits;
+      last_index = index[bits];
+    }
     for (; zeros >= 0x80; zeros >>= 7) bytes.push_back(static_cast<uint8_t>(zeros | 0x80));
     bytes.push_back(static_cast<uint8_t>(zeros));
-    bytes.push_back(static_cast<uint8_t>(1 + (std::find(table.begin(), table.end(), bits) - table.begin())));
+    bytes.push_back(last_index);
     zeros = 0;
   }
   return kZeroRuns;
@@ -154,7 +165,7 @@ RolloutClient::RolloutClient(Domain& domain, std::string run) : domain_(domain),
   order_writer_ = dds_create_writer(domain.participant(), domain.order_topic(), w, nullptr);
   Check(order_writer_, "create order writer");
   dds_delete_qos(w);
-  dds_qos_t* r = Qos(1, false);
+  dds_qos_t* r = Qos(8, false);
   result_reader_ = dds_create_reader(domain.participant(), domain.result_topic(), r, nullptr);
   Check(result_reader_, "create result reader");
   heartbeat_reader_ = dds_create_reader(domain.participant(), domain.heartbeat_topic(), r, nullptr);
@@ -257,8 +268,12 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
   m.worker = Str(r.worker);
   m.error = Str(r.error);
   if (!m.error.empty()) return m;
-  if (r.steps <= 0 || r.columns < 0 || r.chunk_length <= 0 || r.width <= 0 || r.height <= 0 || r.channels <= 0 ||
-      r.critic_channels <= 0 || r.hidden_actor < 0 || r.hidden_critic < 0 || r.steps % r.chunk_length != 0)
+  // Every dimension bounded first (so no product below can overflow), then every array's length.
+  if (r.steps <= 0 || r.steps > 100000 || r.columns < 0 || r.columns > 100000 || r.chunk_length <= 0 ||
+      r.width <= 0 || r.width > 64 || r.height <= 0 || r.height > 64 || r.channels <= 0 || r.channels > 256 ||
+      r.critic_channels <= 0 || r.critic_channels > 512 || r.hidden_actor < 0 || r.hidden_actor > 4096 ||
+      r.hidden_critic < 0 || r.hidden_critic > 4096 || r.steps % r.chunk_length != 0 ||
+      r.obs_encoding < 0 || r.critic_obs_encoding < 0)
     return std::nullopt;
   m.steps = r.steps;
   m.columns = r.columns;
@@ -278,19 +293,14 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
       r.next_mask._length != TN || r.start_mask._length != TN ||
       (r.h_actor._length != 0 && r.h_actor._length != chunks * N * r.hidden_actor) ||
       (r.h_critic._length != 0 && r.h_critic._length != chunks * N * r.hidden_critic) ||
-      (r.h_actor._length == 0) != (r.h_critic._length == 0))
+      (r.h_actor._length == 0) != (r.h_critic._length == 0) || r.outcomes._length > 100000 ||
+      r.joint_actions._length > kMaxElements)
     return std::nullopt;
-  const int rows = static_cast<int>(TN);
-  m.critic_obs.Resize({rows, r.width, r.height, r.critic_channels});
-  m.obs.Resize({rows, r.width, r.height, r.channels});
-  if (!Unpack(r.critic_obs_encoding, r.critic_obs, TN * cells * r.critic_channels, m.critic_obs)) return std::nullopt;
-  if (r.obs_encoding == kFromCritic) {
-    if (r.channels > r.critic_channels || r.obs._length != 0) return std::nullopt;
-    for (size_t c = 0; c < TN * cells; ++c)
-      std::copy_n(m.critic_obs.data() + c * r.critic_channels, r.channels, m.obs.data() + c * r.channels);
-  } else if (!Unpack(r.obs_encoding, r.obs, TN * cells * r.channels, m.obs)) {
-    return std::nullopt;
-  }
+  // The planes stay packed until the trainer has checked the header against its order.
+  m.obs_encoding = r.obs_encoding;
+  m.critic_obs_encoding = r.critic_obs_encoding;
+  m.obs_packed.assign(reinterpret_cast<const char*>(r.obs._buffer), r.obs._length);
+  m.critic_packed.assign(reinterpret_cast<const char*>(r.critic_obs._buffer), r.critic_obs._length);
   m.wire_bytes = r.obs._length + r.critic_obs._length;
   m.env = Vec<int>(r.env);
   m.seat = Vec<int>(r.seat);
@@ -316,6 +326,33 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
 
 }  // namespace
 
+bool UnpackObservations(const ResultMsg& r, nn::Tensor& obs, nn::Tensor& critic_obs) {
+  const size_t TN = static_cast<size_t>(r.steps) * r.columns, cells = static_cast<size_t>(r.width) * r.height;
+  const int rows = static_cast<int>(TN);
+  critic_obs.Resize({rows, r.width, r.height, r.critic_channels});
+  obs.Resize({rows, r.width, r.height, r.channels});
+  auto seq = [](const std::string& bytes) {
+    dds_sequence_octet s{};
+    s._buffer = reinterpret_cast<uint8_t*>(const_cast<char*>(bytes.data()));
+    s._length = s._maximum = static_cast<uint32_t>(bytes.size());
+    return s;
+  };
+  if (!Unpack(r.critic_obs_encoding, seq(r.critic_packed), TN * cells * r.critic_channels, critic_obs)) return false;
+  if (r.obs_encoding == kFromCritic) {
+    if (r.channels > r.critic_channels || !r.obs_packed.empty()) return false;
+    for (size_t c = 0; c < TN * cells; ++c)
+      std::copy_n(critic_obs.data() + c * r.critic_channels, r.channels, obs.data() + c * r.channels);
+    return true;
+  }
+  return Unpack(r.obs_encoding, seq(r.obs_packed), TN * cells * r.channels, obs);
+}
+
+void RolloutClient::set_job(uint64_t job) {
+  job_ = job;
+  std::lock_guard<std::mutex> lock(mu_);
+  results_.clear();
+}
+
 void RolloutClient::Loop() {
   constexpr int kMax = 16;
   void* samples[kMax];
@@ -332,18 +369,31 @@ void RolloutClient::Loop() {
       for (int i = 0; i < n; ++i) {
         if (!infos[i].valid_data) continue;
         const auto* r = static_cast<const goat_dds_RolloutResult*>(samples[i]);
-        if (Str(r->run) != run_) continue;  // another trainer's
-        std::optional<ResultMsg> m = ReadResult(*r);
+        if (Str(r->run) != run_ || r->job != job_.load()) continue;  // another trainer's, or a straggler
+        std::optional<ResultMsg> m;
+        try {
+          m = ReadResult(*r);
+        } catch (const std::exception&) {
+          m.reset();  // e.g. no memory for a huge sample
+        }
         if (!m) {
           ++malformed_;
-          continue;
+          // The trainer learns of it (the shard is re-issued), as of a worker's error.
+          m = ResultMsg{};
+          m->run = run_;
+          m->shard = r->shard;
+          m->job = r->job;
+          m->attempt = r->attempt;
+          m->worker = Str(r->worker);
+          m->error = "malformed result from worker " + m->worker;
         }
         got.push_back(std::move(*m));
       }
       dds_return_loan(result_reader_, samples, n);
       if (!got.empty()) {
         std::lock_guard<std::mutex> lock(mu_);
-        for (auto& m : got) results_.push_back(std::move(m));
+        for (auto& m : got)
+          if (results_.size() < 1024) results_.push_back(std::move(m));
         cv_.notify_all();
       }
     }
@@ -357,7 +407,14 @@ void RolloutClient::Loop() {
           if (!infos[i].valid_data) continue;
           const auto* h = static_cast<const goat_dds_WorkerHeartbeat*>(samples[i]);
           if (h->protocol != kProtocol || !h->rollouts || h->threads < 1) continue;
-          workers_[Str(h->worker)] = {NowUs(), RolloutWorkerInfo{h->threads, h->orders_done}};
+          const std::string name = Str(h->worker);
+          if (!workers_.count(name) && workers_.size() >= 1024) {
+            // Forget the longest-silent one.
+            auto oldest = std::min_element(workers_.begin(), workers_.end(),
+                                           [](const auto& a, const auto& b) { return a.second.first < b.second.first; });
+            workers_.erase(oldest);
+          }
+          workers_[name] = {NowUs(), RolloutWorkerInfo{h->threads, h->orders_done, Str(h->gemm)}};
         }
       }
       dds_return_loan(heartbeat_reader_, samples, n);
@@ -375,7 +432,7 @@ RolloutServer::RolloutServer(Domain& domain, std::string worker, RolloutHandler 
   order_reader_ = dds_create_reader(domain.participant(), domain.order_topic(), q, nullptr);
   Check(order_reader_, "create order reader");
   dds_delete_qos(q);
-  dds_qos_t* r = Qos(1, false);
+  dds_qos_t* r = Qos(8, false);
   result_writer_ = dds_create_writer(domain.participant(), domain.result_topic(), r, nullptr);
   Check(result_writer_, "create result writer");
   dds_delete_qos(r);
@@ -443,6 +500,11 @@ void WriteResult(dds_entity_t writer, const ResultMsg& m) {
   r.attempt = m.attempt;
   Copy(r.worker, m.worker);
   r.error = const_cast<char*>(m.error.c_str());
+  if (!m.error.empty()) {
+    r.steps = r.chunk_length = 1;
+    Check(dds_write(writer, &r), "write result");
+    return;
+  }
   r.steps = m.steps;
   r.columns = m.columns;
   r.chunk_length = m.chunk_length;
@@ -503,6 +565,16 @@ void RolloutServer::Loop() {
         const std::string key = Str(w->key);
         auto it = weights_.find(key);
         if (it != weights_.end() && it->second.version > w->version) continue;  // an older version
+        if (it == weights_.end() && weights_.size() >= 256) {
+          // A long-lived worker: forget the weights no waiting order needs.
+          for (auto k = weights_.begin(); k != weights_.end();) {
+            const bool needed = std::any_of(pending_.begin(), pending_.end(), [&](const OrderMsg& o) {
+              if (o.policy == k->first) return true;
+              return std::any_of(o.partners.begin(), o.partners.end(), [&](const PartnerSpecMsg& p) { return p.spec == k->first; });
+            });
+            k = needed ? std::next(k) : weights_.erase(k);
+          }
+        }
         WeightsMsg m{key, w->version, Str(w->config_json),
                      std::string(reinterpret_cast<const char*>(w->safetensors._buffer), w->safetensors._length)};
         weights_[key] = std::move(m);
@@ -526,6 +598,7 @@ void RolloutServer::Loop() {
         pending_.erase(std::remove_if(pending_.begin(), pending_.end(),
                                       [&](const OrderMsg& p) { return p.run == m->run && p.shard == m->shard; }),
                        pending_.end());
+        if (pending_.size() >= 64) pending_.erase(pending_.begin());  // the oldest waits no more
         pending_.push_back(std::move(*m));
       }
       dds_return_loan(order_reader_, samples, n);

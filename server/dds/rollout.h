@@ -78,7 +78,11 @@ struct ResultMsg {
   std::string error;
   int steps = 0, columns = 0, chunk_length = 0, width = 0, height = 0, channels = 0, critic_channels = 0;
   std::vector<int> env, seat, partner;
-  nn::Tensor obs, critic_obs;  // [T·N, W, H, channels] and [T·N, W, H, critic_channels], unpacked
+  // Sent: the planes, [T·N, W, H, channels] and [T·N, W, H, critic_channels]. Received: packed
+  // (UnpackObservations, once the header has been checked against the order).
+  nn::Tensor obs, critic_obs;
+  int obs_encoding = 0, critic_obs_encoding = 0;
+  std::string obs_packed, critic_packed;
   std::vector<int> actions;
   std::vector<float> log_probs, values, rewards, next_mask, start_mask;
   int hidden_actor = 0, hidden_critic = 0;
@@ -93,7 +97,12 @@ struct ResultMsg {
 struct RolloutWorkerInfo {
   int threads = 0;
   uint64_t orders_done = 0;
+  std::string gemm;  // its matrix-product kernel
 };
+
+// The planes of a received result into obs and critic_obs (sized here from the header); false
+// when the packed bytes do not fit it.
+bool UnpackObservations(const ResultMsg& r, nn::Tensor& obs, nn::Tensor& critic_obs);
 
 class RolloutClient {
  public:
@@ -104,7 +113,10 @@ class RolloutClient {
   const std::string& run() const { return run_; }
   void Publish(const WeightsMsg& w);
   void Send(const OrderMsg& o);
-  // The results that came (of this run), waiting up to timeout_us for the first.
+  // Results of other jobs are dropped on receipt (stragglers, forgeries); at most 1024 wait.
+  void set_job(uint64_t job);
+  // The results that came (of this run and job), waiting up to timeout_us for the first. A result
+  // whose header does not fit its arrays comes with `error` set ("malformed result").
   std::vector<ResultMsg> Take(int64_t timeout_us);
   // Workers that execute rollouts, heard from within `within_ms`.
   std::map<std::string, RolloutWorkerInfo> Workers(int within_ms = 3000) const;
@@ -118,7 +130,8 @@ class RolloutClient {
   mutable std::mutex mu_;
   std::condition_variable cv_;
   std::deque<ResultMsg> results_;
-  std::map<std::string, std::pair<int64_t, RolloutWorkerInfo>> workers_;
+  std::atomic<uint64_t> job_{0};
+  std::map<std::string, std::pair<int64_t, RolloutWorkerInfo>> workers_;  // at most 1024
   std::atomic<bool> stop_{false};
   std::atomic<uint64_t> malformed_{0};
   std::thread thread_;

@@ -383,10 +383,19 @@ std::vector<std::string> ValidateStudy(const StudyConfig& c, const std::string& 
   for (const auto& page : c.instructions)
     if (!page.image.empty() && !fs::is_regular_file(fs::path(images_dir) / page.image))
       problems.push_back("instruction image '" + page.image + "' is not in " + images_dir);
-  auto check_agent = [&](const std::string& name, const LayoutQuota* layout) {
+  auto check_agent = [&](const std::string& spec, const LayoutQuota* layout) {
+    // A remote agent (`dds:<name>`) is run by a `goat worker`, perhaps on another machine: its
+    // name is checked here only when this machine can build it too.
+    const bool remote = spec.rfind("dds:", 0) == 0;
+    const std::string name = remote ? spec.substr(4) : spec;
+    if (remote && name.empty()) {
+      problems.push_back("agent 'dds:' names no agent");
+      return;
+    }
     try {
       agents::MakeAgent(name);
     } catch (const std::exception& e) {
+      if (remote) return;  // a worker's own agent
       problems.push_back("agent '" + name + "': " + e.what());
       return;
     }

@@ -214,6 +214,80 @@ TEST(DdsRollouts, GoatsPartnerSelfPlayAndCrossPlayRunOnWorkersWithTheSameNumbers
   EXPECT_EQ(collector.stats().results, 8u);
 }
 
+TEST(DdsRollouts, AWorkerOfAnotherDomainOrAnotherTypeGetsNoWork) {
+  dds::Domain d(DomainFor(14)), other(DomainFor(14) + 1);
+  Worker elsewhere(other, "elsewhere");
+  // A participant in this domain publishing samples of another type under the heartbeat topic's
+  // name: never matched, so never a worker.
+  const dds_entity_t p = dds_create_participant(static_cast<dds_domainid_t>(d.domain_id()), nullptr, nullptr);
+  const dds_entity_t t = dds_create_topic(p, &goat_dds_RolloutOrder_desc, "goat_worker_heartbeat", nullptr, nullptr);
+  ASSERT_GT(t, 0);
+  const dds_entity_t wr = dds_create_writer(p, t, nullptr, nullptr);
+  goat_dds_RolloutOrder fake{};
+  std::strcpy(fake.worker, "fake");
+  for (int i = 0; i < 10; ++i) dds_write(wr, &fake);
+  DdsCollectorOptions o;
+  o.wait_s = 2;
+  DdsCollector collector(d, o);
+  training::TrainConfig cfg = SmallConfig();
+  training::SelfPlayTrainer trainer(cfg, "cramped_room", 1);
+  trainer.set_collector(&collector);
+  try {
+    trainer.Iterate();
+    FAIL() << "an iteration ran without a worker of this domain";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("no rollout worker"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(elsewhere.rollouts->orders_done(), 0u);
+  dds_delete(p);
+}
+
+TEST(DdsRollouts, AFailedOrUnusableResultIsReissuedAndAThirdFailureStopsTheRun) {
+  const training::TrainConfig cfg = SmallConfig();
+  training::SelfPlayTrainer local(cfg, "cramped_room", 4);
+  const training::IterationStats want = local.Iterate();
+
+  dds::Domain d(DomainFor(15));
+  auto real = MakeRolloutHandler(1);
+  std::atomic<int> calls{0};
+  // The first result is an error, the second has a column too few: both are re-issued.
+  auto flaky = [&](const dds::OrderMsg& order, const dds::WeightsLookup& weights) -> dds::ResultMsg {
+    const int n = calls++;
+    if (n == 0) throw InputError("a simulated failure");
+    dds::ResultMsg r = real(order, weights);
+    if (n == 1) --r.columns;
+    return r;
+  };
+  {
+    Worker w(d, "flaky", flaky);
+    DdsCollectorOptions o;
+    o.wait_s = 20;
+    DdsCollector collector(d, o);
+    training::SelfPlayTrainer remote(cfg, "cramped_room", 4);
+    remote.set_collector(&collector);
+    const training::IterationStats got = remote.Iterate();
+    EXPECT_EQ(got.policy_loss, want.policy_loss);
+    ExpectSameWeights(local.actor(), remote.actor());
+    EXPECT_EQ(collector.stats().reissued, 2u);
+  }
+  // A worker whose every result fails: the run stops with the error, not silently.
+  Worker bad(d, "bad", [](const dds::OrderMsg&, const dds::WeightsLookup&) -> dds::ResultMsg {
+    throw InputError("always broken");
+  });
+  DdsCollectorOptions o;
+  o.wait_s = 20;
+  DdsCollector collector(d, o);
+  training::SelfPlayTrainer remote(cfg, "cramped_room", 4);
+  remote.set_collector(&collector);
+  try {
+    remote.Iterate();
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("failed 3 times"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("always broken"), std::string::npos) << e.what();
+  }
+}
+
 TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
   dds::Domain d(DomainFor(12));
   Worker w1(d, "w1");
@@ -249,9 +323,23 @@ TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
   r.channels = 26;
   r.critic_channels = 52;
   r.error = const_cast<char*>("");
+  client.set_job(3);
+  r.job = 3;
+  r.shard = 1;
   ASSERT_GE(dds_write(results, &r), 0);
   ASSERT_TRUE(WaitFor([&] { return client.malformed() >= 1; }));
+  // Counted, and handed over as a failure of its shard (so the trainer re-issues it), unpacked never.
+  std::vector<dds::ResultMsg> got = client.Take(1000000);
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].shard, 1);
+  EXPECT_NE(got[0].error.find("malformed"), std::string::npos);
+  // A result of another job (a straggler or a forgery) is dropped on receipt.
+  r.job = 2;
+  r.shard = 0;
+  ASSERT_GE(dds_write(results, &r), 0);
+  std::this_thread::sleep_for(300ms);
   EXPECT_TRUE(client.Take(100000).empty());
+  EXPECT_EQ(client.malformed(), 1u);
   dds_delete(orders);
   dds_delete(results);
 }

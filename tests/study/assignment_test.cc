@@ -157,6 +157,19 @@ TEST(StudyConfig, StrictParsingNamesTheKey) {
   EXPECT_TRUE(c.practice.has_value());
 }
 
+TEST(StudyConfig, RemoteAgentsAreValidAndTheirLocalNamesStillChecked) {
+  auto with = [](const std::string& pattern) {
+    return R"({"id":"t","title":"T","prolific":{"completion_codes":{"complete":"C"}},"consent":"ok",
+      "instructions":[{"title":"a","text":"b"}], "layouts":[{"name":"cramped_room","quota":2}],
+      "agents":[{"type":"a","pattern":")" + pattern + R"(","seeds":[0]},{"type":"b","pattern":"greedy","seeds":[0]}]})";
+  };
+  // A worker's agent this machine does not know, and one it does: both fine.
+  EXPECT_EQ(ValidateStudy(ParseStudyConfig(with("dds:only_on_the_worker"), "s.json"), "."), std::vector<std::string>{});
+  EXPECT_EQ(ValidateStudy(ParseStudyConfig(with("dds:greedy"), "s.json"), "."), std::vector<std::string>{});
+  // An embedded agent that does not exist is still a problem.
+  EXPECT_EQ(ValidateStudy(ParseStudyConfig(with("no_such_agent"), "s.json"), ".").size(), 1u);
+}
+
 TEST(StudyConfig, TheReplicaFileIsValid) {
   setenv("GOAT_CHECKPOINTS", (std::string(GOAT_SOURCE_DIR) + "/checkpoints").c_str(), 1);
   StudyConfig c = LoadStudyConfig(kReplica);
