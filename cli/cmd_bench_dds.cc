@@ -18,6 +18,7 @@
 #include "training/config.h"
 #include "training/trainer.h"
 
+#include "cli/bench_common.h"
 #include "cli/commands.h"
 #include "game/check.h"
 #include "game/overcooked.h"
@@ -156,7 +157,18 @@ nlohmann::json BenchRollouts(const DdsBenchArgs& a, int domain) {
   if (w2 > 0) StopWorker(w2);
   nlohmann::json by = nlohmann::json::object();
   for (const auto& [w, n] : collector.stats().shards_by_worker) by[w] = n;
+  // The machine's limit: its GEMM peak on all threads over the networks' FLOPs per env step (two
+  // seats, each an actor and a critic forward pass).
+  const double peak = GemmPeakGflops(pool, 1.0);
+  const double flops = 2.0 * 2.0 * static_cast<double>(agents::ForwardMacs(b.actor->recurrent()->config()) +
+                                                       agents::ForwardMacs(b.critic->config()));
+  const double limit = peak * 1e9 / flops;
   nlohmann::json j = {{"in_process", in_process},
+                      {"gemm_peak_gflops", peak},
+                      {"mflop_per_env_step", flops / 1e6},
+                      {"limit", limit},
+                      {"in_process_fraction_of_limit", in_process / limit},
+                      {"workers_2_fraction_of_limit", two / limit},
                       {"workers_1", one},
                       {"workers_2", two},
                       {"workers_2_over_1", one > 0 ? two / one : 0.0},
