@@ -17,6 +17,7 @@
 #include "game/check.h"
 #include "training/cmg_methods.h"
 #include "training/crg_methods.h"
+#include "training/methods.h"
 #include "training/pipeline.h"
 #include "training/run.h"
 
@@ -39,13 +40,12 @@ struct ReproduceArgs {
   int64_t gate_steps = -1;
   std::string bundle;     // copy the final cooperators under this checkpoint root
   std::string human_data;
+  double stop_after = -1;  // minutes (<0: run to the end)
+  int max_stages = 0;      // stop after this many stages of this job (0: no limit)
 };
 
-// The methods bundled for the server (the list; MiniMax is an ablation and stays out).
-bool Bundled(const std::string& method) {
-  return method == "goat" || method == "gamma" || method == "mep" || method == "fcp" || method == "comedi" ||
-         method == "bcrl";
-}
+// The methods bundled for the server: the study's partner types (training/methods.cc).
+bool Bundled(const std::string& method) { return training::Method(method).bundled; }
 
 // index.json of a checkpoint root: every <layout>/<method>/seed<k>/config.json under it.
 void WriteCheckpointIndex(const fs::path& root) {
@@ -89,6 +89,8 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
         fs::copy_file(src / "model.safetensors", fs::path(tmp) / "model.safetensors");
         fs::copy_file(src / "config.json", fs::path(tmp) / "config.json");
         fs::copy_file(run / "metrics.jsonl", fs::path(tmp) / "metrics.jsonl");
+        if (fs::exists(run / "latents.safetensors"))
+          fs::copy_file(run / "latents.safetensors", fs::path(tmp) / "latents.safetensors");
         std::string cmd = "goat reproduce overcooked --layout " + layout + " --preset " + r["preset"].get<std::string>() +
                           " --out " + a.out;
         if (a.seeds > 0) cmd += " --seeds " + std::to_string(a.seeds);
@@ -99,10 +101,11 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
                                {"run", json::parse(ReadAll((run / "run.json").string()))},
                                {"pipeline", json::parse(ReadAll((dir / "pipeline.json").string()))}};
         WriteAtomic(fs::path(tmp) / "training.json", training.dump(2) + "\n");
-        WriteAtomic(fs::path(tmp) / "evaluation.json",
-                    json{{"held_out_mean", sd["held_out"]}, {"greedy", sd["greedy"]}, {"partners", sd["partners"]},
-                         {"protocol", "final checkpoint, stochastic actions, both seats, 400-step episodes, old dynamics"}}
-                            .dump(2) + "\n");
+        json ev = json::parse(ReadAll((run / "evaluation.json").string()));
+        ev["held_out_mean"] = sd["held_out"];
+        ev["greedy"] = sd["greedy"];
+        ev["label"] = training::Method(it.key()).label + " (seed " + std::to_string(sd["seed"].get<int>()) + ")";
+        WriteAtomic(fs::path(tmp) / "evaluation.json", ev.dump(2) + "\n");
       });
       std::fprintf(stderr, "bundled %s\n", dst.c_str());
     }
@@ -266,22 +269,30 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   training::PipelinePlan plan = training::PipelinePlan::For(a.layout, a.preset);
   plan.threads = a.threads;
   plan.matmul = a.matmul;
-  if (a.seeds > 0) plan.seeds = a.seeds;
+  if (a.seeds > 0) {
+    plan.seeds = a.seeds;
+    plan.seeds_per_method.clear();
+  }
   if (a.gate >= 0) plan.gate = a.gate;
   if (a.gate_steps >= 0) plan.gate_steps = a.gate_steps;
   if (!a.methods.empty()) plan.methods = a.methods;
-  else if (!a.human_data.empty()) plan.methods.push_back("bcrl");
-  plan.human_data = a.human_data.empty() ? "" : fs::absolute(a.human_data).string();
-  if (plan.preset == "smoke") plan.bc_epochs = 2;
-  for (const std::string& m : plan.methods)
-    if (m != "fcp" && m != "mep" && m != "comedi" && m != "gamma" && m != "goat" && m != "minimax" && m != "bcrl")
-      throw InputError("--methods: fcp, mep, comedi, gamma, goat, minimax, bcrl; not " + m);
-  if (std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end() && a.human_data.empty())
+  else if (!a.human_data.empty()) plan.methods.insert(plan.methods.begin(), "bcrl");
+  plan.human_data = a.human_data;
+  for (const std::string& m : plan.methods) training::Method(m);
+  if (std::find(plan.methods.begin(), plan.methods.end(), "bcrl") != plan.methods.end() && a.human_data.empty() &&
+      !fs::exists(fs::path(a.out) / "pipeline.json"))
     throw InputError("--methods bcrl needs --human-data (human games of the layout, as goat train bc reads them)");
+  training::StopPolicy stop = a.stop_after >= 0 ? training::StopPolicy::After(a.stop_after) : training::StopPolicy();
+  stop.set_max_stages(a.max_stages);
   training::PipelineOptions o;
   o.log = [](const std::string& s) { std::fputs(s.c_str(), stderr); };
   o.tty = isatty(STDERR_FILENO);
+  o.stop = &stop;
   const json r = training::RunOvercookedPipeline(a.out, plan, o);
+  if (r.value("stopped", false)) {
+    std::printf("%s\n", r.dump().c_str());
+    return 3;  // stopped, resumable: run the same command again
+  }
   WriteReport(a.out, r);
   if (!a.bundle.empty()) BundleCooperators(a.out, r, a, a.bundle);
   std::printf("%s\n", r.dump().c_str());
@@ -399,7 +410,7 @@ Runner RegisterReproduce(CLI::App& app) {
   oc->add_option("--matmul", a->matmul, "convolution products: fp32 or bf16 (default: the presets')")
       ->check(CLI::IsMember({"fp32", "bf16"}));
   oc->add_option("--seeds", a->seeds, "cooperator seeds per method (default: the preset's)")->check(CLI::Range(1, 100));
-  oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep comedi gamma goat minimax)")->delimiter(',');
+  oc->add_option("--methods", a->methods, "cooperator methods (default: fcp mep comedi gamma goat minimax; also bcrl, goat_paper)")->delimiter(',');
   oc->add_option("--gate", a->gate,
                  "self-play return the SP and MEP finals must reach before cooperators train (default: the preset's; "
                  "0: none)")->check(CLI::Range(0.0, 1e6));
@@ -410,6 +421,12 @@ Runner RegisterReproduce(CLI::App& app) {
                  "human games of the layout (.csv, .jsonl, .jsonl.gz): adds BC proxies (bc_train: first half of each "
                  "game, bc_test: second half, an evaluation partner of every method) and the BC+RL cooperator")
       ->check(CLI::ExistingFile);
+  oc->add_option("--stop-after", a->stop_after,
+                 "stop at the next iteration (or VAE epoch) boundary after this many minutes, everything written and "
+                 "the stage resumable; exit status 3 (run the same command again to continue)")
+      ->check(CLI::Range(0.0, 1e7));
+  oc->add_option("--max-stages", a->max_stages, "stop after this many stages of this job (exit status 3)")
+      ->check(CLI::Range(1, 100000));
   oc->add_option("--bundle", a->bundle,
                  "after the evaluation, copy the final GOAT / MEP+GAMMA / MEP / FCP / BC+RL cooperators (with their command, "
                  "config, metrics and evaluation) under this checkpoint root and rewrite its index.json");

@@ -11,7 +11,7 @@
 #include "cli/commands.h"
 #include "cli/train_workers.h"
 #include "game/check.h"
-#include "training/pipeline.h"
+#include "training/cooperator.h"
 #include "training/population.h"
 
 namespace goat::cli {
@@ -52,9 +52,13 @@ int RunCoop(const CoopArgs& a) {
   }
   const auto log = [](const std::string& line) { std::fputs(line.c_str(), stderr); };
   const Workers workers = StartWorkers(a.w, log);
-  const training::CooperatorResult r = training::TrainCooperator(a.out, a.resume ? nullptr : &spec, a.threads,
-                                                                 a.iterations, log, isatty(STDERR_FILENO),
-                                                                 workers.collector.get());
+  training::CooperatorRunOptions ro;
+  ro.threads = a.threads;
+  ro.iterations = a.iterations;
+  ro.log = log;
+  ro.tty = isatty(STDERR_FILENO);
+  ro.collector = workers.collector.get();
+  const training::CooperatorResult r = training::TrainCooperator(a.out, a.resume ? nullptr : &spec, ro);
   json out = {{"run", a.out},           {"method", r.method},         {"eval_partners", r.eval_partners},
               {"iterations", r.iterations}, {"env_steps", r.env_steps}, {"checkpoint", r.checkpoint}};
   if (r.pool > 0) out["pool"] = r.pool;

@@ -42,9 +42,7 @@ void ChooseShards(training::TrainConfig& cfg, const WorkerArgs& a) {
     while (cfg.envs % k != 0) ++k;  // ends at envs at the latest
     cfg.rollout_shards = k;
   }
-  if (cfg.rollout_shards > 0 && cfg.envs % cfg.rollout_shards != 0)
-    throw InputError("--rollout-shards " + std::to_string(cfg.rollout_shards) + " must divide envs (" +
-                     std::to_string(cfg.envs) + ")");
+  training::ValidateShards(cfg);
 }
 
 void CheckShards(const training::TrainConfig& cfg, const WorkerArgs& a, const std::string& dir) {

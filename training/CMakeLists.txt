@@ -10,12 +10,15 @@ goat_add_library(goat_training
     mappo.cc
     trainer.cc
     evaluation.cc
+    stages.cc
     run.cc
     self_play.cc
     population.cc
     comedi.cc
     vae.cc
     latent.cc
+    methods.cc
+    cooperator.cc
     pipeline.cc
     cmg_methods.cc
     crg_methods.cc

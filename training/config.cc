@@ -139,11 +139,21 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       Fail(source, k, "unknown key");
     }
   }
-  if (c.rollout_shards > 0 && c.envs % c.rollout_shards != 0)
+  try {
+    ValidateShards(c);
+  } catch (const InputError&) {
     Fail(source, "rollout_shards", "must divide envs (" + std::to_string(c.envs) + ")");
+  }
   if (c.episode_length % c.chunk_length != 0)
     Fail(source, "chunk_length", "must divide episode_length (" + std::to_string(c.episode_length) + ")");
   return c;
+}
+
+void ValidateShards(const TrainConfig& c) {
+  if (c.rollout_shards < 0) throw InputError("rollout_shards must be >= 0");
+  if (c.rollout_shards > 0 && c.envs % c.rollout_shards != 0)
+    throw InputError("rollout_shards " + std::to_string(c.rollout_shards) + " must divide envs (" +
+                     std::to_string(c.envs) + ")");
 }
 
 TrainConfig LoadTrainConfig(const std::string& name_or_path) {

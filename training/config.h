@@ -65,6 +65,8 @@ std::vector<std::string> PresetNames();
 // defaults above.
 TrainConfig LoadTrainConfig(const std::string& name_or_path);
 TrainConfig ParseTrainConfig(const std::string& json, const std::string& source);
+// InputError unless rollout_shards is 0 or divides envs (the one copy of this rule).
+void ValidateShards(const TrainConfig& c);
 std::string TrainConfigJson(const TrainConfig& c);
 
 }  // namespace goat::training

@@ -8,6 +8,7 @@
 
 #include "game/check.h"
 #include "game/files.h"
+#include "training/evaluation.h"
 #include "training/run.h"
 
 namespace goat::training {
@@ -210,7 +211,8 @@ Population LoadPopulation(const fs::path& dir) {
     x.logged_return = Field<double>(m, "logged_return", file, where);
     x.target = Field<double>(m, "target", file, where);
     x.agent = Field<std::string>(m, "agent", file, where);
-    if (x.role != "pool" && x.role != "held_out") Bad(file, where + "role must be pool or held_out");
+    if (x.role != "pool" && x.role != "held_out" && x.role != "validation")
+      Bad(file, where + "role must be pool, validation or held_out");
     if (x.agent.empty() || fs::path(x.agent).is_absolute() || x.agent.find("..") != std::string::npos)
       Bad(file, where + "agent must be a folder inside the population directory");
     if (!fs::exists(dir / x.agent / "config.json")) Bad(file, where + "no checkpoint in " + (dir / x.agent).string());
@@ -289,23 +291,75 @@ namespace {
 
 nlohmann::json RequestJson(const PopulationRequest& r, const TrainConfig& cfg) {
   return {{"method", r.method}, {"layout", r.layout},     {"preset", r.preset},
-          {"members", r.members}, {"held_out", r.held_out}, {"alpha", r.alpha},
-          {"w_xp", r.w_xp},     {"w_mp", r.w_mp},
+          {"members", r.members}, {"held_out", r.held_out}, {"validation", r.validation},
+          {"alpha", r.alpha},   {"w_xp", r.w_xp},         {"w_mp", r.w_mp},
           {"seed", r.seed},     {"config", nlohmann::json::parse(TrainConfigJson(cfg))}};
 }
 
-// Copies a trainer checkpoint's actor (model.safetensors + config.json) into a member folder.
-void CopyActor(const std::string& from, const fs::path& to) {
+nlohmann::json MemberJson(const PopulationMember& m) {
+  return {{"name", m.name},
+          {"seed", m.seed},
+          {"stage", m.stage},
+          {"role", m.role},
+          {"iteration", m.iteration},
+          {"env_steps", m.env_steps},
+          {"logged_return", m.logged_return},
+          {"target", m.target},
+          {"agent", m.agent}};
+}
+
+// Copies a trainer checkpoint's actor (model.safetensors + config.json) into a member folder, with
+// the member's record (member.json) beside it.
+void CopyActor(const std::string& from, const fs::path& to, const PopulationMember& m) {
   ReplaceDirectory(to, [&](const std::string& tmp) {
     fs::create_directories(tmp);
     for (const char* f : {"model.safetensors", "config.json"}) fs::copy_file(fs::path(from) / f, fs::path(tmp) / f);
+    WriteAtomic(fs::path(tmp) / "member.json", MemberJson(m).dump(2) + "\n");
   });
+}
+
+// The member names a unit extracts.
+std::vector<std::string> UnitMembers(const PopulationJob& job, int k) {
+  const PopulationRequest& r = job.request;
+  if (r.method == "sp") return {job.unit_name(k) + "_init", job.unit_name(k) + "_mid", job.unit_name(k) + "_final"};
+  if (r.method == "comedi") return {job.unit_name(k) + "_final"};
+  std::vector<std::string> out;
+  for (int m = 0; m < r.members; ++m)
+    for (const char* st : {"_init", "_mid", "_final"}) out.push_back("mep" + std::to_string(m + 1) + st);
+  return out;
+}
+
+std::string RoleOf(const PopulationRequest& r, int k) {
+  if (k >= r.members - r.held_out) return "held_out";
+  if (k >= r.members - r.held_out - r.validation) return "validation";
+  return "pool";
+}
+
+// Raises a run's budget to `steps` per member (run.json), so Drive trains on to it.
+void ExtendRun(const fs::path& run_dir, int64_t steps) {
+  const fs::path rj = run_dir / "run.json";
+  nlohmann::json j = nlohmann::json::parse(ReadAll(rj.string()));
+  j["config"]["env_steps"] = steps;
+  WriteAtomic(rj, j.dump(2) + "\n");
+}
+
+double SelfPlayOf(const std::string& checkpoint_dir, ThreadPool* pool) {
+  std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(checkpoint_dir));
+  const overcooked::Layout L = overcooked::Layout::Load(actor->config().layout,
+                                                        overcooked::LayoutOptions{actor->config().old_dynamics});
+  NetworkPartner np(actor, "self");
+  return EvaluateWith(L, np, {&np}, 8, actor->config().horizon, 7, pool)[0].mean;
 }
 
 }  // namespace
 
-Population TrainPopulation(const fs::path& dir, const PopulationRequest& request, bool resume,
-                           const std::function<void(const std::string&)>& log, bool tty) {
+std::string PopulationJob::unit_name(int k) const {
+  if (request.method == "sp") return "sp" + std::to_string(request.seed + static_cast<uint64_t>(k));
+  if (request.method == "comedi") return "comedi" + std::to_string(k + 1);
+  return "mep";
+}
+
+PopulationJob OpenPopulation(const fs::path& dir, const PopulationRequest& request, bool resume) {
   const fs::path req_file = dir / "population_run.json";
   PopulationRequest r = request;
   TrainConfig cfg;
@@ -318,6 +372,7 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     r.preset = j.at("preset").get<std::string>();
     r.members = j.at("members").get<int>();
     r.held_out = j.at("held_out").get<int>();
+    r.validation = j.value("validation", 0);
     r.alpha = j.at("alpha").get<double>();
     r.w_xp = j.value("w_xp", 0.25);
     r.w_mp = j.value("w_mp", 0.5);
@@ -332,10 +387,12 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     if (r.members < 1 || (r.method != "sp" && r.members < 2))
       throw InputError("--members: at least " + std::string(r.method != "sp" ? "2" : "1"));
     if (r.held_out < 0) r.held_out = r.method == "sp" && r.members > 1 ? 1 : 0;
-    if (r.held_out >= r.members)
-      throw InputError("--held-out must leave at least one member in the pool");
-    if (r.method != "sp" && r.held_out != 0)
-      throw InputError("--held-out: " + r.method + " members are all pool members (0)");
+    if (r.validation < 0) throw InputError("--validation must be >= 0");
+    if (r.method != "sp" && r.validation != 0) throw InputError("--validation: only self-play seeds validate");
+    if (r.held_out + r.validation >= r.members)
+      throw InputError("--held-out and --validation must leave at least one member in the pool");
+    if (r.method == "comedi" && r.held_out != 0)
+      throw InputError("--held-out: comedi conventions are all pool members (0)");
     if (r.preset.empty()) r.preset = r.method == "mep" ? "fast_mep" : "fast_sp";
     cfg = LoadTrainConfig(r.preset);
     if (!r.matmul.empty()) cfg.matmul = r.matmul;
@@ -345,26 +402,114 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
     WriteAtomic(req_file, RequestJson(r, cfg).dump(2) + "\n");
   }
   if (request.threads > 0) cfg.threads = request.threads;
-  char buf[256];
-  auto drive = [&](const fs::path& run_dir, Trainer& trainer, const nlohmann::json& info) {
-    const bool exists = fs::exists(run_dir / "run.json");
-    RunDirectory run = exists ? RunDirectory::Open(run_dir) : RunDirectory::Create(run_dir, info);
-    DriveOptions o;
-    o.resume = exists;
-    o.tty = tty;
-    o.log = log;
-    o.eval_partners = {{"self", nullptr}};
-    o.checkpoint_first = r.method == "mep" ? r.members : 1;  // each member's first update
-    Drive(run, trainer, o);
+  return PopulationJob{r, cfg};
+}
+
+bool PopulationUnitDone(const fs::path& dir, const PopulationJob& job, int k) {
+  for (const std::string& m : UnitMembers(job, k))
+    if (!fs::exists(dir / "members" / m / "member.json")) return false;
+  return true;
+}
+
+nlohmann::json TrainPopulationUnit(const fs::path& dir, const PopulationJob& job, int k,
+                                   const PopulationUnitOptions& o) {
+  const PopulationRequest& r = job.request;
+  const TrainConfig& cfg = job.config;
+  if (k < 0 || k >= job.units()) throw InputError("population unit " + std::to_string(k) + " out of range");
+  nlohmann::json record = {{"unit", job.unit_name(k)}, {"members", UnitMembers(job, k)}};
+  if (PopulationUnitDone(dir, job, k)) return record;
+  const std::string name = job.unit_name(k);
+  const fs::path run_dir = dir / "runs" / name;
+  auto info = [&](uint64_t seed) {
+    return nlohmann::json{{"command", "train pop"}, {"population", r.method}, {"member", name},
+                          {"layout", r.layout},     {"seed", seed},          {"preset", r.preset},
+                          {"config", nlohmann::json::parse(TrainConfigJson(cfg))}};
   };
-  Population pop;
-  pop.dir = dir;
-  pop.method = r.method;
-  pop.layout = r.layout;
-  pop.preset = r.preset;
-  pop.seed = static_cast<int64_t>(r.seed);
-  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, const fs::path& run, int member) {
-    const std::vector<Extracted> picked = ExtractInitMidFinal(RunCurve(run, member), RunCheckpoints(run, member));
+  auto drive = [&](Trainer& trainer, const nlohmann::json& i) {
+    const bool exists = fs::exists(run_dir / "run.json");
+    RunDirectory run = exists ? RunDirectory::Open(run_dir) : RunDirectory::Create(run_dir, i);
+    // The budget is the run's own (a gate may have raised it).
+    DriveOptions d;
+    d.resume = exists;
+    d.tty = o.tty;
+    d.log = o.log;
+    d.eval_partners = {{"self", nullptr}};
+    d.checkpoint_first = r.method == "mep" ? r.members : 1;  // each member's first update
+    d.stop = o.stop;
+    d.keep = o.keep;
+    Drive(run, trainer, d);
+  };
+  auto budget = [&] { return RunDirectory::Open(run_dir).config().env_steps; };
+  char buf[320];
+  ThreadPool eval_pool(std::max(1, cfg.threads));
+  if (r.method == "sp") {
+    const uint64_t seed = r.seed + static_cast<uint64_t>(k);
+    if (o.log) o.log("population member " + name + " (" + std::to_string(k + 1) + "/" + std::to_string(r.members) + ")\n");
+    for (int attempt = 0; attempt < 2; ++attempt) {
+      TrainConfig c = fs::exists(run_dir / "run.json") ? RunDirectory::Open(run_dir).config() : cfg;
+      if (cfg.threads > 0) c.threads = cfg.threads;
+      SelfPlayTrainer trainer(c, r.layout, seed);
+      drive(trainer, info(seed));
+      if (o.gate <= 0) break;
+      const double sp = SelfPlayOf(RunDirectory::Open(run_dir).Latest(), &eval_pool);
+      record["gate"] = {{"gate", o.gate}, {"self_play", sp}, {"env_steps", budget()}};
+      std::snprintf(buf, sizeof buf, "%s: self-play %.1f at %lld steps (gate %.0f)\n", name.c_str(), sp,
+                    static_cast<long long>(budget()), o.gate);
+      if (o.log) o.log(buf);
+      if (sp >= o.gate || budget() >= o.gate_steps) break;
+      if (o.log) o.log(name + ": below the gate, training on to " + std::to_string(o.gate_steps) + " steps\n");
+      ExtendRun(run_dir, o.gate_steps);
+    }
+  } else if (r.method == "comedi") {
+    // Convention k trains against the final members of conventions 1..k-1 (S ← S ∪ {π_k}).
+    std::vector<std::shared_ptr<PartnerPolicy>> finished;
+    for (int j = 0; j < k; ++j) {
+      const fs::path m = dir / "members" / (job.unit_name(j) + "_final");
+      if (!fs::exists(m / "member.json"))
+        throw InputError(dir.string() + ": convention " + job.unit_name(k) + " needs " + job.unit_name(j) + " first");
+      std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(m.string()));
+      finished.push_back(std::make_shared<NetworkPartner>(std::move(actor), job.unit_name(j)));
+    }
+    const uint64_t seed = r.seed + static_cast<uint64_t>(k);
+    if (o.log) o.log("convention " + name + " (" + std::to_string(k + 1) + "/" + std::to_string(r.members) + ")\n");
+    ComediOptions co;
+    co.w_xp = r.w_xp;
+    co.w_mp = r.w_mp;
+    ComediTrainer trainer(cfg, r.layout, seed, finished, co);
+    nlohmann::json i = info(seed);
+    i["comedi"] = {{"convention", k + 1}, {"w_xp", r.w_xp}, {"w_mp", r.w_mp}};
+    drive(trainer, i);
+  } else {
+    for (int attempt = 0; attempt < 2; ++attempt) {
+      TrainConfig c = fs::exists(run_dir / "run.json") ? RunDirectory::Open(run_dir).config() : cfg;
+      if (cfg.threads > 0) c.threads = cfg.threads;
+      MepTrainer trainer(c, r.layout, r.seed, MepOptions{r.members, r.alpha});
+      nlohmann::json i = info(r.seed);
+      i["member"] = "all";
+      i["mep"] = {{"members", r.members}, {"alpha", r.alpha}};
+      drive(trainer, i);
+      if (o.gate <= 0) break;
+      double sum = 0;
+      nlohmann::json per = nlohmann::json::object();
+      const std::string latest = RunDirectory::Open(run_dir).Latest();
+      for (int m = 0; m < r.members; ++m) {
+        const double v = SelfPlayOf(latest + "/member_" + std::to_string(m), &eval_pool);
+        per["mep" + std::to_string(m + 1)] = v;
+        sum += v;
+      }
+      const double mean = sum / r.members;
+      record["gate"] = {{"gate", o.gate}, {"self_play", mean}, {"per_member", per}, {"env_steps", budget()}};
+      std::snprintf(buf, sizeof buf, "mep: members' self-play %.1f at %lld steps each (gate %.0f)\n", mean,
+                    static_cast<long long>(budget()), o.gate);
+      if (o.log) o.log(buf);
+      if (mean >= o.gate || budget() >= o.gate_steps) break;
+      if (o.log) o.log("mep: below the gate, training on to " + std::to_string(o.gate_steps) + " steps per member\n");
+      ExtendRun(run_dir, o.gate_steps);
+    }
+  }
+  // Extraction.
+  auto add = [&](const std::string& prefix, int64_t seed, const std::string& role, int member) {
+    const std::vector<Extracted> picked = ExtractInitMidFinal(RunCurve(run_dir, member), RunCheckpoints(run_dir, member));
     for (const Extracted& e : picked) {
       PopulationMember m;
       m.name = prefix + "_" + e.stage;
@@ -376,78 +521,92 @@ Population TrainPopulation(const fs::path& dir, const PopulationRequest& request
       m.logged_return = e.logged.sparse_return;
       m.target = e.target;
       m.agent = "members/" + m.name;
-      CopyActor(e.saved.dir, dir / m.agent);
-      pop.members.push_back(m);
+      CopyActor(e.saved.dir, dir / m.agent, m);
       std::snprintf(buf, sizeof buf, "%s: %s at %lld steps (logged return %.1f, target %.1f)\n", m.name.c_str(),
                     fs::path(e.saved.dir).lexically_relative(dir).c_str(), static_cast<long long>(m.env_steps),
                     m.logged_return, m.target);
-      if (log) log(buf);
+      if (o.log) o.log(buf);
     }
-  };
-  auto info = [&](const std::string& what, uint64_t seed) {
-    return nlohmann::json{{"command", "train pop"}, {"population", r.method}, {"member", what},
-                          {"layout", r.layout},     {"seed", seed},          {"preset", r.preset},
-                          {"config", nlohmann::json::parse(TrainConfigJson(cfg))}};
   };
   if (r.method == "sp") {
-    for (int k = 0; k < r.members; ++k) {
-      const uint64_t seed = r.seed + static_cast<uint64_t>(k);
-      const std::string name = "sp" + std::to_string(seed);
-      if (log) log("population member " + name + " (" + std::to_string(k + 1) + "/" + std::to_string(r.members) + ")\n");
-      SelfPlayTrainer trainer(cfg, r.layout, seed);
-      drive(dir / "runs" / name, trainer, info(name, seed));
-    }
-    for (int k = 0; k < r.members; ++k) {
-      const uint64_t seed = r.seed + static_cast<uint64_t>(k);
-      const std::string name = "sp" + std::to_string(seed);
-      add(name, static_cast<int64_t>(seed), k >= r.members - r.held_out ? "held_out" : "pool", dir / "runs" / name, -1);
-    }
+    add(name, static_cast<int64_t>(r.seed + static_cast<uint64_t>(k)), RoleOf(r, k), -1);
   } else if (r.method == "comedi") {
-    // Serially: convention k trains against the final checkpoints of conventions 1..k-1.
-    ComediOptions co;
-    co.w_xp = r.w_xp;
-    co.w_mp = r.w_mp;
-    std::vector<std::shared_ptr<PartnerPolicy>> finished;
-    for (int k = 0; k < r.members; ++k) {
-      const uint64_t seed = r.seed + static_cast<uint64_t>(k);
-      const std::string name = "comedi" + std::to_string(k + 1);
-      if (log) log("convention " + name + " (" + std::to_string(k + 1) + "/" + std::to_string(r.members) + ")\n");
-      {
-        ComediTrainer trainer(cfg, r.layout, seed, finished, co);
-        nlohmann::json i = info(name, seed);
-        i["comedi"] = {{"convention", k + 1}, {"w_xp", r.w_xp}, {"w_mp", r.w_mp}};
-        drive(dir / "runs" / name, trainer, i);
-      }
-      // The convention as training left it (S ← S ∪ {π_k}): the run's last checkpoint.
-      const std::vector<SavedCheckpoint> saved = RunCheckpoints(dir / "runs" / name);
-      if (saved.empty()) throw InputError((dir / "runs" / name).string() + ": no checkpoint");
-      PopulationMember m;
-      m.name = name + "_final";
-      m.seed = static_cast<int64_t>(seed);
-      m.stage = "final";
-      m.role = "pool";
-      m.env_steps = saved.back().env_steps;
-      m.iteration = saved.back().iteration;
-      const std::vector<CurvePoint> curve = RunCurve(dir / "runs" / name);
-      m.logged_return = curve.empty() ? 0 : curve.back().sparse_return;
-      m.target = m.logged_return;
-      m.agent = "members/" + m.name;
-      CopyActor(saved.back().dir, dir / m.agent);
-      pop.members.push_back(m);
-      std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(pop.AgentDir(pop.members.back())));
-      finished.push_back(std::make_shared<NetworkPartner>(std::move(actor), name));
-    }
+    // The convention as training left it: the run's last checkpoint.
+    const std::vector<SavedCheckpoint> saved = RunCheckpoints(run_dir);
+    if (saved.empty()) throw InputError(run_dir.string() + ": no checkpoint");
+    PopulationMember m;
+    m.name = name + "_final";
+    m.seed = static_cast<int64_t>(r.seed + static_cast<uint64_t>(k));
+    m.stage = "final";
+    m.role = "pool";
+    m.env_steps = saved.back().env_steps;
+    m.iteration = saved.back().iteration;
+    const std::vector<CurvePoint> curve = RunCurve(run_dir);
+    m.logged_return = curve.empty() ? 0 : curve.back().sparse_return;
+    m.target = m.logged_return;
+    m.agent = "members/" + m.name;
+    CopyActor(saved.back().dir, dir / m.agent, m);
   } else {
-    MepTrainer trainer(cfg, r.layout, r.seed, MepOptions{r.members, r.alpha});
-    nlohmann::json i = info("all", r.seed);
-    i["mep"] = {{"members", r.members}, {"alpha", r.alpha}};
-    drive(dir / "runs" / "mep", trainer, i);
-    for (int k = 0; k < r.members; ++k)
-      add("mep" + std::to_string(k + 1), static_cast<int64_t>(r.seed), "pool",
-          dir / "runs" / "mep", k);
+    // The last held_out members are kept out of the pool (and so out of the VAE's data).
+    for (int m = 0; m < r.members; ++m)
+      add("mep" + std::to_string(m + 1), static_cast<int64_t>(r.seed), RoleOf(r, m), m);
   }
+  return record;
+}
+
+Population AssemblePopulation(const fs::path& dir, const PopulationJob& job) {
+  Population pop;
+  pop.dir = dir;
+  pop.method = job.request.method;
+  pop.layout = job.request.layout;
+  pop.preset = job.request.preset;
+  pop.seed = static_cast<int64_t>(job.request.seed);
+  for (int k = 0; k < job.units(); ++k)
+    for (const std::string& name : UnitMembers(job, k)) {
+      const fs::path f = dir / "members" / name / "member.json";
+      const nlohmann::json j = nlohmann::json::parse(ReadAll(f.string()), nullptr, false);
+      if (j.is_discarded() || !j.is_object())
+        throw InputError(f.string() + ": missing or not a member record (train the population first)");
+      PopulationMember m;
+      m.name = j.at("name").get<std::string>();
+      m.seed = j.at("seed").get<int64_t>();
+      m.stage = j.at("stage").get<std::string>();
+      m.role = j.at("role").get<std::string>();
+      m.iteration = j.at("iteration").get<int64_t>();
+      m.env_steps = j.at("env_steps").get<int64_t>();
+      m.logged_return = j.at("logged_return").get<double>();
+      m.target = j.at("target").get<double>();
+      m.agent = j.at("agent").get<std::string>();
+      pop.members.push_back(m);
+    }
   SavePopulation(pop);
-  return pop;
+  return LoadPopulation(dir);
+}
+
+Population TrainPopulation(const fs::path& dir, const PopulationRequest& request, bool resume,
+                           const std::function<void(const std::string&)>& log, bool tty) {
+  const PopulationJob job = OpenPopulation(dir, request, resume);
+  PopulationUnitOptions o;
+  o.log = log;
+  o.tty = tty;
+  for (int k = 0; k < job.units(); ++k) TrainPopulationUnit(dir, job, k, o);
+  return AssemblePopulation(dir, job);
+}
+
+double FinalsSelfPlay(const Population& p, int episodes, ThreadPool* pool, nlohmann::json& per) {
+  double sum = 0;
+  int n = 0;
+  for (const PopulationMember& m : p.members) {
+    if (m.stage != "final") continue;
+    std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(p.AgentDir(m)));
+    const overcooked::Layout L = overcooked::Layout::Load(p.layout, overcooked::LayoutOptions{actor->config().old_dynamics});
+    NetworkPartner np(actor, m.name);
+    const double r = EvaluateWith(L, np, {&np}, episodes, actor->config().horizon, 7, pool)[0].mean;
+    per[m.name] = r;
+    sum += r;
+    ++n;
+  }
+  return n ? sum / n : 0.0;
 }
 
 }  // namespace goat::training

@@ -4,7 +4,7 @@
 //
 // A population directory:
 //   population.json     {"method", "layout", "preset", "seed", "members": [{"name", "seed",
-//                        "stage" (init|mid|final), "role" (pool|held_out), "iteration",
+//                        "stage" (init|mid|final), "role" (pool|validation|held_out), "iteration",
 //                        "env_steps", "logged_return", "target", "agent" (folder, relative)}]}
 //   runs/<run>/         the run directories that trained the members (resumable)
 //   members/<name>/     each member's actor checkpoint (model.safetensors + config.json)
@@ -21,6 +21,8 @@
 #include "agents/checkpoint.h"
 #include "game/thread_pool.h"
 #include "training/partners.h"
+#include "training/run.h"
+#include "training/stages.h"
 #include "training/self_play.h"
 #include "training/trainer.h"
 
@@ -141,8 +143,10 @@ struct PopulationRequest {
   std::string layout;
   std::string preset;              // preset name or JSON file; empty: fast_sp (sp), fast_mep (mep)
   int members = 4;                 // sp: seeds seed .. seed+members-1; mep: N
-  int held_out = -1;               // sp: the last seeds, kept out of the pool for evaluation
-                                   // (−1: 1 for sp, 0 for mep)
+  int held_out = -1;               // sp and mep: the last members, kept out of the pool for testing
+                                   // (−1: 1 for sp, 0 for mep and comedi)
+  int validation = 0;              // sp: the members before the held-out ones, kept out of the pool
+                                   // for choosing settings (role "validation")
   double alpha = 0.01;             // mep
   double w_xp = 0.25, w_mp = 0.5;  // comedi
   uint64_t seed = 1;
@@ -150,11 +154,45 @@ struct PopulationRequest {
   std::string matmul;              // empty: the preset's
 };
 
-// Trains (or, with resume, continues) every member's run under dir/runs/, then extracts init /
-// mid / final per member into dir/members/ and writes dir/population.json. The request is kept in
-// dir/population_run.json; a resumed call reads it from there (only threads may change). Runs
-// that are complete are not touched again, so a killed call loses at most one iteration per run.
+// How a unit (one SP member, one CoMeDi convention, the MEP population) trains.
+struct PopulationUnitOptions {
+  std::function<void(const std::string&)> log;
+  bool tty = false;
+  const StopPolicy* stop = nullptr;     // stop at an iteration boundary (Stopped)
+  DriveOptions::Keep keep = DriveOptions::Keep::kAll;  // kActors: older checkpoints lose their optimiser state
+  // Quality gate: when the unit's final members play themselves (8 episodes a seat) below `gate`
+  // and its budget is below gate_steps per member, the run trains on to gate_steps, once.
+  double gate = 0;
+  int64_t gate_steps = 0;
+};
+
+// A population's request as stored in dir/population_run.json: created from `request` (checked;
+// nothing is written for a bad one) or, with resume, read back (only threads may change).
+struct PopulationJob {
+  PopulationRequest request;
+  TrainConfig config;
+  int units() const { return request.method == "mep" ? 1 : request.members; }
+  std::string unit_name(int k) const;  // sp<seed>, comedi<k+1>, mep
+};
+PopulationJob OpenPopulation(const std::filesystem::path& dir, const PopulationRequest& request, bool resume);
+
+// Trains (or continues) unit k's run under dir/runs/ and extracts its members (init / mid / final,
+// or a convention's final) into dir/members/<name>/ with member.json beside each actor. A unit
+// whose members are extracted is not trained again; a killed call loses at most one iteration.
+// Returns the unit's record: {"members": [names], "gate": {...}}.
+nlohmann::json TrainPopulationUnit(const std::filesystem::path& dir, const PopulationJob& job, int k,
+                                   const PopulationUnitOptions& options);
+bool PopulationUnitDone(const std::filesystem::path& dir, const PopulationJob& job, int k);
+
+// population.json from every unit's extracted members (in unit order).
+Population AssemblePopulation(const std::filesystem::path& dir, const PopulationJob& job);
+
+// Every unit, then the population: goat train pop.
 Population TrainPopulation(const std::filesystem::path& dir, const PopulationRequest& request, bool resume,
                            const std::function<void(const std::string&)>& log, bool tty);
+
+// Mean self-play return of a population's final members (both seats, `episodes` per seat); each
+// member's in `per`.
+double FinalsSelfPlay(const Population& p, int episodes, ThreadPool* pool, nlohmann::json& per);
 
 }  // namespace goat::training

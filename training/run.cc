@@ -105,12 +105,30 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
   const auto start = std::chrono::steady_clock::now();
   const int64_t start_iter = trainer.iteration();
   DriveResult res;
+  int64_t saved_at = -1;
   auto save = [&]() {
     char name[32];
     std::snprintf(name, sizeof name, "it_%06lld", static_cast<long long>(trainer.iteration()));
     ReplaceDirectory(ckpts / name, [&](const std::string& tmp) { trainer.SaveState(tmp); });
     WriteAtomic(ckpts / "latest", std::string(name) + "\n");
     res.checkpoint = (ckpts / name).string();
+    saved_at = trainer.iteration();
+    if (o.keep == DriveOptions::Keep::kAll) return;
+    for (const auto& e : fs::directory_iterator(ckpts)) {
+      if (!e.is_directory() || e.path().filename() == name || e.path().filename().string().rfind("it_", 0) != 0)
+        continue;
+      if (o.keep == DriveOptions::Keep::kLatest) {
+        fs::remove_all(e.path());
+        continue;
+      }
+      std::vector<fs::path> drop;
+      for (const auto& f : fs::recursive_directory_iterator(e.path())) {
+        const std::string n = f.path().filename().string();
+        if (f.is_regular_file() && n != "model.safetensors" && n != "config.json" && n != "trainer.json")
+          drop.push_back(f.path());
+      }
+      for (const fs::path& f : drop) fs::remove(f);
+    }
   };
   while (trainer.iteration() < stop) {
     IterationStats s = trainer.Iterate();
@@ -139,6 +157,15 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
                     static_cast<long long>(trainer.iteration()), ej["eval_sparse_return"].get<double>(),
                     ej["eval_stderr"].get<double>(), ej["eval_episodes"].get<int>());
       log(buf);
+    }
+    if (o.stop && o.stop->Due() && trainer.iteration() < stop) {
+      if (saved_at != trainer.iteration()) save();
+      metrics.flush();
+      if (o.tty) log("\n");
+      std::snprintf(buf, sizeof buf, "stopping %s at iteration %lld (checkpoint saved; it resumes from there)\n",
+                    run.dir().c_str(), static_cast<long long>(trainer.iteration()));
+      log(buf);
+      throw Stopped(run.dir().string() + " at iteration " + std::to_string(trainer.iteration()));
     }
   }
   if (o.tty) log("\n");

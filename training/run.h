@@ -22,6 +22,7 @@
 
 #include "training/config.h"
 #include "training/partners.h"
+#include "training/stages.h"
 #include "training/trainer.h"
 
 namespace goat::training {
@@ -60,6 +61,14 @@ struct DriveOptions {
   // Also checkpoint after each of the first this-many iterations (population members: their
   // "init" checkpoint is then the policy after its first update, §2.2.1).
   int checkpoint_first = 0;
+  // Stop at the next iteration boundary once this says so: a checkpoint to resume from is saved
+  // first, then Stopped is thrown (training/stages.h).
+  const StopPolicy* stop = nullptr;
+  // What older checkpoints keep once a newer one is written: everything; only the actor and the
+  // step count (model.safetensors, config.json, trainer.json: enough to extract members from); or
+  // nothing (only the newest checkpoint stays).
+  enum class Keep { kAll, kActors, kLatest };
+  Keep keep = Keep::kAll;
 };
 
 struct DriveResult {

@@ -171,6 +171,14 @@ RolloutResult MappoTrainer::RunSharded(const EpisodePlan& plan, const std::vecto
   return MergeShards(outputs, job.orders, with_learner ? buffer : nullptr);
 }
 
+void MappoTrainer::set_collector(RolloutCollector* collector) {
+  if (collector && config_.rollout_shards == 0)
+    throw InputError("this run rolls out unsharded: rollouts on workers need a run with rollout_shards");
+  if (collector && config_.matmul != "fp32")
+    throw InputError("rollouts on workers are fp32; this run trains with matmul \"" + config_.matmul + "\"");
+  collector_ = collector;
+}
+
 void MappoTrainer::SaveState(const std::string& dir) {
   std::filesystem::create_directories(dir);
   mappo_->actor().set_steps(env_steps_);

@@ -85,7 +85,9 @@ class MappoTrainer : public Trainer {
   // Where sharded rollouts (config rollout_shards > 0) run: null = in this process. The collector
   // must outlive the trainer's iterations. Algorithms with rollouts of their own (CoMeDi, the GOAT
   // partner's self-play) run those here.
-  void set_collector(RolloutCollector* collector) { collector_ = collector; }
+  // InputError unless the run can use it: rollouts sharded (rollout_shards > 0) and fp32 (the
+  // workers' products) — the one copy of these checks.
+  void set_collector(RolloutCollector* collector);
 
  protected:
   // One iteration around a plan: rollout with the learner, advantages, update, counters.

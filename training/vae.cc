@@ -575,8 +575,31 @@ void CreateVae(const fs::path& dir, const Population& population, const Populati
                   {"held_out_members", test_members},
                   {"train_episodes", d.train.size()},
                   {"test_episodes", d.test.size()},
+                  {"dataset_digest", FileDigest(dir / "dataset.bin")},
                   {"config", json::parse(VaeConfigJson(c))}};
   WriteAtomic(dir / "vae.json", j.dump(2) + "\n");
+}
+
+void RebuildVaeDataset(const fs::path& dir, const Population& population, const Population* test_population,
+                       const std::function<void(const std::string&)>& log) {
+  const fs::path info_file = dir / "vae.json";
+  const json info = json::parse(ReadAll(info_file.string()), nullptr, false);
+  if (info.is_discarded() || !info.contains("config") || !info.contains("seed"))
+    throw InputError(info_file.string() + ": not a VAE description");
+  VaeConfig c = ParseVaeConfig(info["config"].dump(), info_file.string());
+  const fs::path tmp = dir.string() + ".rebuild";
+  fs::remove_all(tmp);
+  if (log) log("rebuilding the VAE's dataset (not kept in the tree) from its populations\n");
+  CreateVae(tmp, population, test_population, c, info["seed"].get<uint64_t>(), log);
+  const json fresh = json::parse(ReadAll((tmp / "vae.json").string()));
+  if (info.contains("dataset_digest") && fresh["dataset_digest"] != info["dataset_digest"]) {
+    fs::remove_all(tmp);
+    throw InputError(dir.string() + ": the rebuilt dataset differs from the one the VAE was trained on (digest " +
+                     fresh["dataset_digest"].get<std::string>() + ", recorded " +
+                     info["dataset_digest"].get<std::string>() + ")");
+  }
+  fs::rename(tmp / "dataset.bin", dir / "dataset.bin");
+  fs::remove_all(tmp);
 }
 
 json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
@@ -775,7 +798,8 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
     std::snprintf(buf, sizeof buf, "epoch %d/%d  beta %.3f  train LL %.1f KL %.2f  val LL %.1f KL %.2f acc %.3f\n",
                   epoch + 1, c.epochs, beta, ll / batches, kl / batches, v.ll, v.kl, v.accuracy);
     log(buf);
-    if ((epoch + 1) % c.checkpoint_interval == 0 || epoch + 1 == stop) {
+    const bool stopping = o.stop && o.stop->Due() && epoch + 1 < stop;
+    if ((epoch + 1) % c.checkpoint_interval == 0 || epoch + 1 == stop || stopping) {
       const std::string name = EpochName(epoch + 1);
       ReplaceDirectory(ckpts / name, [&](const std::string& tmp) {
         fs::create_directories(tmp);
@@ -785,11 +809,34 @@ json TrainVae(const fs::path& dir, const VaeTrainOptions& o) {
         WriteAtomic(fs::path(tmp) / "state.json", json{{"next_epoch", epoch + 1}, {"selection", selection}}.dump(2) + "\n");
       });
       WriteAtomic(ckpts / "latest", name + "\n");
+      // Only the newest checkpoint is needed to resume.
+      for (const auto& e : fs::directory_iterator(ckpts))
+        if (e.is_directory() && e.path().filename() != name && e.path().filename().string().rfind("ep_", 0) == 0)
+          fs::remove_all(e.path());
+    }
+    if (stopping) {
+      log("stopping the VAE after epoch " + std::to_string(epoch + 1) + " (checkpoint saved; it resumes from there)\n");
+      throw Stopped(dir.string() + " after epoch " + std::to_string(epoch + 1));
     }
   }
   selection["marginal_baseline"] = baseline;
   WriteAtomic(dir / "selection.json", selection.dump(2) + "\n");
   return selection;
+}
+
+double SelectKappa(const VaeConfig& c, const json& selection, double kappa) {
+  double best = -1;
+  if (!selection.is_object() || !selection.contains("kappa")) return best;
+  for (double k : c.kappas)
+    if (k <= kappa + 1e-12 && selection["kappa"].contains(KappaKey(k))) best = k;
+  return best;
+}
+
+std::string KappaLabel(double kappa) { return KappaKey(kappa); }
+
+double SelectedKappa(const fs::path& dir, double kappa) {
+  const json sel = json::parse(ReadAll((dir / "selection.json").string()), nullptr, false);
+  return sel.is_discarded() ? -1 : SelectKappa(ReadInfo(dir).config, sel, kappa);
 }
 
 LoadedVae LoadVae(const fs::path& dir, double kappa) {
@@ -798,9 +845,7 @@ LoadedVae LoadVae(const fs::path& dir, double kappa) {
   if (!fs::exists(sel_file)) throw InputError(dir.string() + ": the VAE has not been trained (no selection.json)");
   const json sel = json::parse(ReadAll(sel_file.string()), nullptr, false);
   if (sel.is_discarded() || !sel.contains("kappa")) throw InputError(sel_file.string() + ": not a VAE selection");
-  double best = -1;
-  for (double k : info.config.kappas)
-    if (k <= kappa + 1e-12 && sel["kappa"].contains(KappaKey(k))) best = k;
+  const double best = SelectKappa(info.config, sel, kappa);
   if (best < 0) throw InputError(dir.string() + ": no epoch had a validation KL below " + KappaKey(kappa));
   LoadedVae v;
   v.config = info.config;

@@ -39,6 +39,7 @@
 #include "game/thread_pool.h"
 #include "training/partners.h"
 #include "training/population.h"
+#include "training/stages.h"
 
 namespace goat::training {
 
@@ -134,6 +135,8 @@ std::vector<std::vector<float>> VaeEncode(VaeModel& m, const nn::Tensor& obs, co
 struct VaeTrainOptions {
   std::function<void(const std::string&)> log;
   int epochs = 0;  // stop after this many more epochs (0: the config's)
+  // Stop after the epoch during which this falls due (a checkpoint is written, then Stopped).
+  const StopPolicy* stop = nullptr;
 };
 
 // A new VAE directory: collects the dataset from the population (pool members train, held-out
@@ -142,6 +145,10 @@ struct VaeTrainOptions {
 // when the VAE learns from MEP).
 void CreateVae(const std::filesystem::path& dir, const Population& population, const Population* test_population,
                const VaeConfig& c, uint64_t seed, const std::function<void(const std::string&)>& log);
+// dataset.bin of an existing VAE directory collected again from the same populations (the
+// dataset is not kept in a results tree); InputError when it differs from the recorded digest.
+void RebuildVaeDataset(const std::filesystem::path& dir, const Population& population,
+                       const Population* test_population, const std::function<void(const std::string&)>& log);
 // Trains the VAE in dir to its epoch budget, resuming from the latest checkpoint; writes the
 // selected models and selection.json. Returns selection.json's content.
 nlohmann::json TrainVae(const std::filesystem::path& dir, const VaeTrainOptions& o);
@@ -159,6 +166,12 @@ struct LoadedVae {
 // The model selected under threshold κ (the largest listed κ ≤ the one asked for; InputError when
 // no epoch qualifies).
 LoadedVae LoadVae(const std::filesystem::path& dir, double kappa);
+// The one κ rule: the largest of the config's thresholds not above `kappa` that selected an epoch
+// (−1: none). SelectedKappa reads a trained VAE directory's config and selection.json.
+double SelectKappa(const VaeConfig& c, const nlohmann::json& selection, double kappa);
+double SelectedKappa(const std::filesystem::path& dir, double kappa);
+// A threshold as selection.json spells its key.
+std::string KappaLabel(double kappa);
 
 // The mean posterior μ of a policy: its self-play episodes cut into the VAE's chunks (both
 // seats), encoded, averaged.
