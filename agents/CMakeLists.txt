@@ -17,6 +17,7 @@ goat_add_library(goat_agents
     scripted.cc
     registry.cc
     eval.cc
+    stats.cc
     checkpoint.cc
     reaching.cc
   DEPS goat_game Eigen3::Eigen

@@ -37,11 +37,12 @@ EvalResult Evaluate(const Layout& layout, const std::string& agent_a, const std:
   MakeAgent(agent_a);  // validate both specs before starting threads
   MakeAgent(agent_b);
   EvalResult result;
-  result.orders.push_back({agent_a, agent_b, {}, {}});
-  if (agent_a != agent_b) result.orders.push_back({agent_b, agent_a, {}, {}});
+  result.orders.push_back({agent_a, agent_b, {}, {}, {}, {}});
+  if (agent_a != agent_b) result.orders.push_back({agent_b, agent_a, {}, {}, {}, {}});
   const int orders = static_cast<int>(result.orders.size());
   const int total = orders * o.episodes;
   std::vector<double> ret(total), soups(total);
+  std::vector<std::array<double, 4>> by_seat(total);  // delivered 0, 1, potted 0, 1
   ThreadPool pool(o.threads);
   pool.ParallelFor(o.threads, [&](int chunk) {
     // Agents are built once per thread and seat order (a checkpoint is read once, not per
@@ -63,7 +64,10 @@ EvalResult Evaluate(const Layout& layout, const std::string& agent_a, const std:
         StepInPlace(layout, s, a, r);
         for (int i = 0; i < 2; ++i) {
           total_r += r.sparse[i];
-          delivered += (r.events[i] >> kSoupDelivery) & 1u;
+          const double d = (r.events[i] >> kSoupDelivery) & 1u;
+          delivered += d;
+          by_seat[e][i] += d;
+          by_seat[e][2 + i] += ((r.events[i] >> kPottingOnion) & 1u) + ((r.events[i] >> kPottingTomato) & 1u);
         }
       }
       ret[e] = total_r;
@@ -73,6 +77,10 @@ EvalResult Evaluate(const Layout& layout, const std::string& agent_a, const std:
   for (int e = 0; e < total; ++e) {
     result.orders[e / o.episodes].returns.push_back(ret[e]);
     result.orders[e / o.episodes].deliveries.push_back(soups[e]);
+    for (int i = 0; i < 2; ++i) {
+      result.orders[e / o.episodes].delivered[i].push_back(by_seat[e][i]);
+      result.orders[e / o.episodes].potted[i].push_back(by_seat[e][2 + i]);
+    }
   }
   return result;
 }

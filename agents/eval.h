@@ -27,6 +27,8 @@ struct SeatOrderResult {
   std::string seat0, seat1;
   std::vector<double> returns;     // sparse team return per episode
   std::vector<double> deliveries;  // soups delivered per episode
+  // Who did the work, per episode: soups delivered and ingredients potted by each seat.
+  std::vector<double> delivered[2], potted[2];
 };
 
 struct EvalResult {

@@ -88,18 +88,40 @@ int RunEvalMatrix(const EvalArgs& a, const overcooked::Layout& layout) {
     if (!a.json) std::printf("  %-28s", rows[i].c_str());
     for (size_t j = 0; j < partners.size(); ++j) {
       agents::EvalResult r = agents::Evaluate(layout, a.agents[i], partners[j], a.options);
-      std::vector<double> all;
+      std::vector<double> all, own_soups, their_soups, own_pots, their_pots;
       nlohmann::json seats = nlohmann::json::array();
-      for (const auto& o : r.orders) {
+      for (size_t k = 0; k < r.orders.size(); ++k) {
+        const auto& o = r.orders[k];
         all.insert(all.end(), o.returns.begin(), o.returns.end());
         seats.push_back({{"seat0", o.seat0}, {"seat1", o.seat1}, {"sparse_return", StatJson(agents::Summarize(o.returns))}});
+        // The agent sits in seat 0 in the first order, in seat 1 in the second.
+        const int me = static_cast<int>(k);
+        const std::pair<std::vector<double>*, const std::vector<double>*> adds[] = {
+            {&own_soups, &o.delivered[me]}, {&their_soups, &o.delivered[1 - me]},
+            {&own_pots, &o.potted[me]}, {&their_pots, &o.potted[1 - me]}};
+        for (const auto& [to, from] : adds) to->insert(to->end(), from->begin(), from->end());
+        if (r.orders.size() == 1) {  // self-play: both seats are the agent
+          own_soups.insert(own_soups.end(), o.delivered[1].begin(), o.delivered[1].end());
+          own_pots.insert(own_pots.end(), o.potted[1].begin(), o.potted[1].end());
+          their_soups = own_soups;
+          their_pots = own_pots;
+        }
       }
       const agents::Summary s = agents::Summarize(all);
       mean[i].push_back(s.mean);
       se[i].push_back(s.stderr_);
-      row.push_back({{"agent", a.agents[i]}, {"partner", partners[j]}, {"sparse_return", StatJson(s)}, {"orders", seats}});
+      const double mine = agents::Summarize(own_soups).mean, theirs = agents::Summarize(their_soups).mean;
+      row.push_back({{"agent", a.agents[i]},
+                     {"partner", partners[j]},
+                     {"sparse_return", StatJson(s)},
+                     {"agent_deliveries", StatJson(agents::Summarize(own_soups))},
+                     {"partner_deliveries", StatJson(agents::Summarize(their_soups))},
+                     {"agent_pottings", StatJson(agents::Summarize(own_pots))},
+                     {"partner_pottings", StatJson(agents::Summarize(their_pots))},
+                     {"orders", seats}});
       if (!a.json) {
-        std::printf("  %7.1f ± %5.1f", s.mean, s.stderr_);
+        std::printf("  %7.1f ± %5.1f (own %4.1f of %4.1f soups)", s.mean, s.stderr_, mine,
+                    r.orders.size() == 1 ? mine : mine + theirs);
         std::fflush(stdout);
       }
     }
@@ -142,7 +164,11 @@ int RunEval(EvalArgs& a) {
       orders.push_back({{"seat0", o.seat0},
                         {"seat1", o.seat1},
                         {"sparse_return", StatJson(agents::Summarize(o.returns))},
-                        {"deliveries", StatJson(agents::Summarize(o.deliveries))}});
+                        {"deliveries", StatJson(agents::Summarize(o.deliveries))},
+                        {"delivered_by_seat", {StatJson(agents::Summarize(o.delivered[0])),
+                                               StatJson(agents::Summarize(o.delivered[1]))}},
+                        {"potted_by_seat", {StatJson(agents::Summarize(o.potted[0])),
+                                            StatJson(agents::Summarize(o.potted[1]))}}});
     const nlohmann::json j = {{"layout", layout.name()},
                               {"old_dynamics", layout.old_dynamics()},
                               {"horizon", a.options.horizon},
@@ -159,8 +185,11 @@ int RunEval(EvalArgs& a) {
               a.options.episodes, static_cast<unsigned long long>(a.options.seed));
   for (const auto& o : r.orders) {
     auto s1 = agents::Summarize(o.returns), s2 = agents::Summarize(o.deliveries);
-    std::printf("  seat0 %-12s seat1 %-12s  return %7.2f ± %5.2f   deliveries %5.2f ± %4.2f\n",
-                o.seat0.c_str(), o.seat1.c_str(), s1.mean, s1.stderr_, s2.mean, s2.stderr_);
+    std::printf("  seat0 %-12s seat1 %-12s  return %7.2f ± %5.2f   deliveries %5.2f ± %4.2f   "
+                "soups by seat %.2f / %.2f, potted %.2f / %.2f\n",
+                o.seat0.c_str(), o.seat1.c_str(), s1.mean, s1.stderr_, s2.mean, s2.stderr_,
+                agents::Summarize(o.delivered[0]).mean, agents::Summarize(o.delivered[1]).mean,
+                agents::Summarize(o.potted[0]).mean, agents::Summarize(o.potted[1]).mean);
   }
   std::printf(
       "  all                                 return %7.2f ± %5.2f   deliveries %5.2f ± %4.2f  "

@@ -5,6 +5,7 @@
 // shared anchor script for the paper network on Counter Circuit, and tools/bench_train_torch.py
 // (the same network work, any size) for every case. The batch-1 action latency of the paper actor
 // is measured in the same run.
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -19,6 +20,8 @@
 #include "game/check.h"
 #include "training/config.h"
 #include "training/partners.h"
+#include "training/run.h"
+#include "training/trainer.h"
 #include "training/self_play.h"
 
 namespace goat::cli {
@@ -38,6 +41,8 @@ struct BenchTrainArgs {
   bool torch = true;
   bool bf16 = true;        // also measure with bfloat16 products where the CPU has them
   std::string anchor_dir;  // the shared torch-anchor folder
+  bool real = true;        // also the real case (fast network against a pool, with evaluation)
+  int pool = 9;            // its pool: feed-forward members of the fast population preset
 };
 
 std::string DefaultAnchorDir() {
@@ -163,6 +168,67 @@ nlohmann::json Measure(const std::string& layout, const std::string& net, const 
   return j;
 }
 
+// The real case (issue 25): the fast cooperator as the pipeline runs it — against `pool` network
+// partners drawn per environment (feed-forward members of the fast population preset, as FCP's
+// pool), solo episodes as the preset has them, and the preset's evaluation (every eval_interval
+// iterations, eval_episodes with each of two network partners and greedy), timed over one
+// evaluation period. Its env_steps_per_s counts training steps only, over all of the time.
+nlohmann::json MeasureReal(const std::string& layout, const BenchTrainArgs& a) {
+  training::TrainConfig c = training::LoadTrainConfig("fast");
+  c.threads = a.threads;
+  const training::TrainConfig pop = training::LoadTrainConfig("fast_sp");
+  const overcooked::Layout L = overcooked::Layout::Load(layout, overcooked::LayoutOptions{c.old_dynamics});
+  std::vector<std::shared_ptr<training::PartnerPolicy>> members;
+  std::vector<training::EvalPartner> eval;
+  Rng rng(7);
+  for (int k = 0; k < a.pool + 2; ++k) {
+    auto actor = std::make_shared<agents::ActorNetwork>(training::LearnerConfig(pop, L, "sp", 100 + k));
+    actor->Init(rng);
+    auto p = std::make_shared<training::NetworkPartner>(actor, "member" + std::to_string(k));
+    if (k < a.pool) members.push_back(p);
+    else eval.push_back({p->name(), p});
+  }
+  eval.push_back({"greedy", std::make_shared<training::ScriptedPartner>("greedy")});
+  training::PoolOptions po;
+  po.algorithm = "fcp";
+  po.id_planes = c.policy_id_planes;
+  training::PoolTrainer trainer(c, layout, 1, members, po);
+  trainer.Iterate();  // warm-up
+  ThreadPool eval_pool(std::max(1, c.threads));
+  double rollout = 0, inference = 0, update = 0;
+  int64_t steps = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < c.eval_interval; ++i) {
+    const training::IterationStats s = trainer.Iterate();
+    rollout += s.rollout_s;
+    inference += s.inference_s;
+    update += s.update_s;
+    steps += c.StepsPerIteration();
+  }
+  const auto t1 = std::chrono::steady_clock::now();
+  if (c.eval_episodes > 0) training::EvaluateTrainer(trainer, eval, &eval_pool);
+  const auto t2 = std::chrono::steady_clock::now();
+  const double train_s = std::chrono::duration<double>(t1 - t0).count();
+  const double eval_s = std::chrono::duration<double>(t2 - t1).count();
+  return {{"pool", a.pool},
+          {"envs", c.envs},
+          {"solo_envs", c.solo_envs},
+          {"eval_interval", c.eval_interval},
+          {"eval_episodes", c.eval_episodes},
+          {"eval_partners", eval.size()},
+          {"iterations", c.eval_interval},
+          {"env_steps_per_s", static_cast<double>(steps) / (train_s + eval_s)},
+          {"env_steps_per_s_without_eval", static_cast<double>(steps) / train_s},
+          {"per_iteration_s",
+           {{"rollout", rollout / c.eval_interval},
+            {"inference", inference / c.eval_interval},
+            {"env", (rollout - inference) / c.eval_interval},
+            {"update", update / c.eval_interval},
+            {"other", (train_s - rollout - update) / c.eval_interval},
+            {"evaluation_amortised", eval_s / c.eval_interval}}},
+          {"eval_s", eval_s}};
+}
+
 int RunBenchTrain(const BenchTrainArgs& a) {
   if (a.threads < 1 || a.threads > 64) throw InputError("--threads must be 1..64");
   for (const std::string& n : a.networks)
@@ -204,6 +270,12 @@ int RunBenchTrain(const BenchTrainArgs& a) {
           (*m)["ratio_to_anchor"] =
               (*m)["network_env_steps_per_s"].get<double>() / anchor["mappo_env_steps_per_s"].get<double>();
     }
+    if (a.real) {
+      per["real"] = MeasureReal(layout, a);
+      if (per.contains("fast"))
+        per["real"]["ratio_to_fast_iteration"] =
+            per["real"]["env_steps_per_s"].get<double>() / per["fast"]["env_steps_per_s"].get<double>();
+    }
     out[layout] = per;
   }
   std::printf("%s\n", out.dump().c_str());
@@ -227,7 +299,11 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
       "for the paper network on Counter Circuit ratio_to_anchor. One learner seat per environment (a scripted "
       "random partner in the other), critic with policy-id planes. Where the CPU has AVX512_BF16, each network "
       "is measured again with \"matmul\": \"bf16\" (the same keys under \"bf16\", with speedup_over_fp32; its "
-      "fraction_of_limit is still against the fp32 GEMM peak, so it can pass 1).");
+      "fraction_of_limit is still against the fp32 GEMM peak, so it can pass 1). \"real\" per layout: the fast "
+      "cooperator as the pipeline runs it (a pool of --pool feed-forward network partners drawn per environment, the "
+      "preset's solo episodes and its evaluation amortised over one evaluation period): env_steps_per_s over all "
+      "of the time, per_iteration_s {rollout, inference, env, update, other, evaluation_amortised}, and "
+      "ratio_to_fast_iteration (against the fast case's env_steps_per_s above).");
   t->add_option("--threads", args->threads, "threads")->capture_default_str();
   t->add_option("--layouts", args->layouts, "layouts")->capture_default_str()->delimiter(',');
   t->add_option("--networks", args->networks, "paper and/or fast")->capture_default_str()->delimiter(',');
@@ -244,6 +320,8 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
       ->capture_default_str();
   t->add_flag("!--no-torch", args->torch, "skip the PyTorch comparisons");
   t->add_flag("!--no-bf16", args->bf16, "skip the bfloat16 measurements");
+  t->add_flag("!--no-real", args->real, "skip the real case (fast cooperator against a network pool, with evaluation)");
+  t->add_option("--pool", args->pool, "the real case's pool size")->capture_default_str()->check(CLI::Range(1, 64));
   runner = [args, t] { return t->parsed() ? RunBenchTrain(*args) : -1; };
 }
 

@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -11,6 +12,7 @@
 #include "game/check.h"
 #include "plot/plot.h"
 #include "training/latent.h"
+#include "training/stages.h"
 
 namespace goat::cli {
 
@@ -42,6 +44,14 @@ nlohmann::json PlotRunDirectory(const std::string& run, const std::string& out_p
     rows.push_back(std::move(j));
   }
   if (rows.empty()) throw InputError(metrics.string() + ": empty");
+  // Latents moved out of the log (latents.safetensors) go back into their lines.
+  if (fs::exists(fs::path(a.run) / "latents.safetensors")) {
+    std::map<int64_t, nlohmann::json> lat;
+    for (auto& [it, l] : training::ReadLatents(a.run)) lat[it] = std::move(l);
+    for (auto& r : rows)
+      if (r.contains("latents_rows") && lat.count(r.value("iteration", int64_t{0})))
+        r["latents"] = lat[r.value("iteration", int64_t{0})];
+  }
   const bool bc = rows[0].contains("epoch");
   const std::string xkey = bc ? "epoch" : "env_steps";
   auto series = [&](const std::string& key, const std::string& name, double scale = 1) {

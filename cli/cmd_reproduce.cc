@@ -19,6 +19,7 @@
 #include "training/crg_methods.h"
 #include "training/methods.h"
 #include "training/pipeline.h"
+#include "training/report.h"
 #include "training/run.h"
 
 namespace goat::cli {
@@ -42,6 +43,7 @@ struct ReproduceArgs {
   std::string human_data;
   double stop_after = -1;  // minutes (<0: run to the end)
   int max_stages = 0;      // stop after this many stages of this job (0: no limit)
+  bool bundle_unchecked = false;  // bundle cooperators that fail the does-its-share check
 };
 
 // The methods bundled for the server: the study's partner types (training/methods.cc).
@@ -73,6 +75,20 @@ void WriteCheckpointIndex(const fs::path& root) {
 // metrics.jsonl, evaluation.json}; then rewrites <root>/index.json.
 void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& a, const fs::path& root) {
   const std::string layout = r["layout"].get<std::string>();
+  // A partner that leaves the cooking to its partner is no partner: each cooperator must do its
+  // share (training::ShareProblems) before anything is copied.
+  std::string refused;
+  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+    if (!Bundled(it.key())) continue;
+    for (const json& sd : it.value()["seeds"]) {
+      const fs::path run = dir / "coop" / it.key() / ("seed" + std::to_string(sd["seed"].get<int>()));
+      const std::string p = training::ShareProblems(json::parse(ReadAll((run / "evaluation.json").string())));
+      if (!p.empty()) refused += "\n  " + it.key() + " seed " + std::to_string(sd["seed"].get<int>()) + ": " + p;
+    }
+  }
+  if (!refused.empty() && !a.bundle_unchecked)
+    throw InputError("--bundle: cooperators that do not do their share are not bundled:" + refused +
+                     "\n(--bundle-unchecked bundles them anyway, marked so in training.json)");
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
     if (!Bundled(it.key())) continue;
     for (const json& sd : it.value()["seeds"]) {
@@ -95,7 +111,10 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
                           " --out " + a.out;
         if (a.seeds > 0) cmd += " --seeds " + std::to_string(a.seeds);
         if (!a.human_data.empty()) cmd += " --human-data " + a.human_data;
+        const std::string problems =
+            training::ShareProblems(json::parse(ReadAll((run / "evaluation.json").string())));
         const json training = {{"pipeline_command", cmd},
+                               {"does_its_share", problems.empty() ? json(true) : json(problems)},
                                {"stage", "coop_" + it.key() + "_" + seed},
                                {"checkpoint", latest},
                                {"run", json::parse(ReadAll((run / "run.json").string()))},
@@ -113,156 +132,31 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
   WriteCheckpointIndex(root);
 }
 
-std::string Pm(const json& j) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.1f ± %.1f", j["mean"].get<double>(), j["se"].get<double>());
-  return b;
-}
-
-// Mean over seeds of each method's evaluation curve (the mean over its held-out partners).
-std::vector<plot::Series> Curves(const fs::path& dir, const json& results) {
-  std::vector<plot::Series> out;
-  for (auto it = results["methods"].begin(); it != results["methods"].end(); ++it) {
-    std::map<int64_t, std::vector<double>> at;
-    for (const auto& s : it.value()["seeds"]) {
-      const fs::path m = dir / "coop" / it.key() / ("seed" + std::to_string(s["seed"].get<int>())) / "metrics.jsonl";
-      if (!fs::exists(m)) continue;
-      std::istringstream lines(ReadAll(m.string()));
-      std::string line;
-      while (std::getline(lines, line)) {
-        const json j = json::parse(line, nullptr, false);
-        if (j.is_discarded() || !j.contains("eval")) continue;
-        double h = 0;
-        int n = 0;
-        for (auto p = j["eval"].begin(); p != j["eval"].end(); ++p)
-          if (p.key() != "greedy" && p.key().rfind("bc_", 0) != 0) {
-            h += p.value()["mean"].get<double>();
-            ++n;
-          }
-        if (n) at[j["env_steps"].get<int64_t>()].push_back(h / n);
-      }
-    }
-    plot::Series s;
-    s.name = it.key();
-    for (const auto& [x, ys] : at) {
-      double m = 0;
-      for (double y : ys) m += y / ys.size();
-      s.x.push_back(static_cast<double>(x));
-      s.y.push_back(m);
-    }
-    out.push_back(s);
-  }
-  return out;
-}
-
+// Draws the report's figures from training::PipelineCurves / PipelineMatrix and the runs' own
+// plots (seed 1 of each method; GOAT's and MiniMax's latents), then writes report.md.
 void WriteReport(const fs::path& dir, const json& r) {
-  std::ostringstream md;
-  bool bc = false;
-  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) bc = bc || it.value().contains("bc_test");
-  md << "# Overcooked pipeline: " << r["layout"].get<std::string>() << ", preset " << r["preset"].get<std::string>()
-     << "\n\nFinal checkpoints, mean ± s.e. over seeds of each seed's mean team return (both seats) with the "
-        "held-out self-play partners (mid and final checkpoints) and with the scripted `greedy` agent.\n\n"
-     << "| method | seeds | held-out partners | greedy |" << (bc ? " bc_test |" : "") << "\n|---|---|---|---|"
-     << (bc ? "---|" : "") << "\n";
-  std::vector<std::string> rows, cols;
-  std::vector<std::vector<double>> mean, se;
-  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
-    const json& m = it.value();
-    md << "| " << it.key() << " | " << m["seeds"].size() << " | " << Pm(m["held_out"]) << " | " << Pm(m["greedy"])
-       << " |" << (bc ? " " + (m.contains("bc_test") ? Pm(m["bc_test"]) : std::string("-")) + " |" : "") << "\n";
-  }
-  // Method × partner matrix (mean ± s.e. over seeds).
-  for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
-    if (it.value()["seeds"].empty()) continue;
-    if (cols.empty())
-      for (auto p = it.value()["seeds"][0]["partners"].begin(); p != it.value()["seeds"][0]["partners"].end(); ++p)
-        cols.push_back(p.key());
-    rows.push_back(it.key());
-    std::vector<double> mrow, srow;
-    for (const std::string& c : cols) {
-      std::vector<double> v;
-      for (const auto& s : it.value()["seeds"]) v.push_back(s["partners"][c]["mean"].get<double>());
-      double m = 0, var = 0;
-      for (double x : v) m += x / v.size();
-      for (double x : v) var += (x - m) * (x - m);
-      mrow.push_back(m);
-      srow.push_back(v.size() > 1 ? std::sqrt(var / (v.size() - 1) / v.size()) : 0.0);
-    }
-    mean.push_back(mrow);
-    se.push_back(srow);
-  }
-  // The VAE: the selected epoch against the marginal-action baseline.
-  if (fs::exists(dir / "vae" / "selection.json")) {
-    const json sel = json::parse(ReadAll((dir / "vae" / "selection.json").string()), nullptr, false);
-    const json plan = json::parse(ReadAll((dir / "pipeline.json").string()), nullptr, false);
-    if (!sel.is_discarded() && !plan.is_discarded()) {
-      // As LoadVae: the largest listed threshold not above the plan's.
-      const double want = plan.value("kappa", 46.0);
-      std::string key;
-      double best = -1;
-      for (auto it = sel["kappa"].begin(); it != sel["kappa"].end(); ++it) {
-        const double v = std::stod(it.key());
-        if (v <= want && v > best) best = v, key = it.key();
-      }
-      std::ostringstream k;
-      k << key;
-      const json e = key.empty() ? json() : sel["kappa"][key];
-      if (e.is_object()) {
-        char b[320];
-        std::snprintf(b, sizeof b, "\nVAE (kappa %s): epoch %d, validation LL %.1f per 100-step sequence, KL %.2f, "
-                                   "accuracy %.3f",
-                      k.str().c_str(), e["epoch"].get<int>(), e["val_ll"].get<double>(), e["val_kl"].get<double>(),
-                      e["val_accuracy"].get<double>());
-        md << b;
-        if (sel.contains("marginal_baseline")) {
-          std::snprintf(b, sizeof b, "; the marginal-action baseline: LL %.1f, accuracy %.3f",
-                        sel["marginal_baseline"]["val_ll"].get<double>(),
-                        sel["marginal_baseline"]["val_accuracy"].get<double>());
-          md << b;
-        }
-        md << ".\n";
-      }
-    }
-  }
-  md << "\nQuality gate (self-play of the population finals): SP " << r["gate"]["sp_finals"].get<double>();
-  if (r["gate"].contains("mep_finals")) md << ", MEP " << r["gate"]["mep_finals"].get<double>();
-  md << " (gate " << r["gate"]["gate"].get<double>() << ": "
-     << (r["gate"]["passed"].get<bool>() ? "passed" : "FAILED") << ").\n\n| stage | wall time (s) |\n|---|---|\n";
-  for (auto it = r["stages_wall_s"].begin(); it != r["stages_wall_s"].end(); ++it) {
-    char b[64];
-    std::snprintf(b, sizeof b, "%.0f", it.value().get<double>());
-    md << "| " << it.key() << " | " << b << " |\n";
-  }
+  training::ReportFigures fig;
   try {
-    // Each cooperator run's own curves; GOAT's and MiniMax's latents.
-    for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it)
-      for (const auto& sd : it.value()["seeds"]) {
-        const fs::path run = dir / "coop" / it.key() / ("seed" + std::to_string(sd["seed"].get<int>()));
-        const json p = PlotRunDirectory(run.string());
-        if (p.contains("latents_png") && sd["seed"].get<int>() == 1) {
-          char b[256];
-          std::snprintf(b, sizeof b,
-                        "\n%s seed 1: mean |z'| %.2f in the first iteration, %.2f in the last (prior E|z| %.2f); "
-                        "share outside the prior's 95%% ball %.2f -> %.2f.\n\n![%s latents](%s)\n",
-                        it.key().c_str(), p["latent_mean_norm"]["first"].get<double>(),
-                        p["latent_mean_norm"]["last"].get<double>(), p["latent_mean_norm"]["prior"].get<double>(),
-                        p["latent_outside_prior_ball"]["first"].get<double>(),
-                        p["latent_outside_prior_ball"]["last"].get<double>(), it.key().c_str(),
-                        fs::relative(run / "latents.png", dir).c_str());
-          md << b;
-        }
-      }
+    for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
+      const fs::path run = dir / "coop" / it.key() / "seed1";
+      if (!fs::exists(run / "metrics.jsonl")) continue;
+      const json p = PlotRunDirectory(run.string());
+      if (p.contains("latents_png")) fig.latents[it.key()] = fs::relative(run / "latents.png", dir).string();
+    }
+    std::vector<plot::Series> curves;
+    for (const training::ReportSeries& s : training::PipelineCurves(dir, r)) curves.push_back({s.name, s.x, s.y});
     WriteLineCharts((dir / "curves.png").string(),
-                    {plot::Panel{"held-out partners (mean over seeds)", "env steps", Curves(dir, r)}});
-    md << "\n![learning curves](curves.png)\n";
-    if (!rows.empty()) {
-      WriteHeatmap((dir / "matrix.png").string(), "final checkpoints x evaluation partners", rows, cols, mean, se);
-      md << "\n![evaluation matrix](matrix.png)\n";
+                    {plot::Panel{"validation partners (mean over seeds)", "env steps", curves}});
+    fig.curves = "curves.png";
+    const training::ReportMatrix m = training::PipelineMatrix(r);
+    if (!m.rows.empty()) {
+      WriteHeatmap((dir / "matrix.png").string(), "final checkpoints x test partners", m.rows, m.cols, m.mean, m.se);
+      fig.matrix = "matrix.png";
     }
   } catch (const InputError& e) {
-    md << "\n(figures not drawn: " << e.what() << ")\n";
+    fig.error = e.what();
   }
-  WriteAtomic(dir / "report.md", md.str());
+  WriteAtomic(dir / "report.md", training::PipelineReport(dir, r, fig));
 }
 
 int RunReproduceOvercooked(const ReproduceArgs& a) {
@@ -289,7 +183,7 @@ int RunReproduceOvercooked(const ReproduceArgs& a) {
   o.tty = isatty(STDERR_FILENO);
   o.stop = &stop;
   const json r = training::RunOvercookedPipeline(a.out, plan, o);
-  if (r.value("stopped", false)) {
+  if (r.contains("stopped") && r["stopped"] == json(true)) {
     std::printf("%s\n", r.dump().c_str());
     return 3;  // stopped, resumable: run the same command again
   }
@@ -430,6 +324,9 @@ Runner RegisterReproduce(CLI::App& app) {
   oc->add_option("--bundle", a->bundle,
                  "after the evaluation, copy the final GOAT / MEP+GAMMA / MEP / FCP / BC+RL cooperators (with their command, "
                  "config, metrics and evaluation) under this checkpoint root and rewrite its index.json");
+  oc->add_flag("--bundle-unchecked", a->bundle_unchecked,
+              "bundle cooperators even when they do not do their share (no soup with themselves, stay or random, or "
+              "under a third of the soups with greedy); training.json says so");
   auto c = std::make_shared<CmgArgs>();
   CLI::App* cm = sub->add_subcommand(
       "cmg", "The Cooperative Matrix Game (algorithms 3.1): SP, MEP, TrajeDi, CoMeDi, the CMG VAE, GAMMA, GOAT (corrected "

@@ -20,6 +20,7 @@ goat_add_library(goat_training
     methods.cc
     cooperator.cc
     pipeline.cc
+    report.cc
     cmg_methods.cc
     crg_methods.cc
     cmg.cc

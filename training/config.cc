@@ -69,6 +69,15 @@ TrainConfig ParseTrainConfig(const std::string& text, const std::string& source)
       c.episode_length = static_cast<int>(integer(k, v, 1, 100000));
     } else if (k == "old_dynamics") {
       c.old_dynamics = boolean(k, v);
+    } else if (k == "solo_envs") {
+      c.solo_envs = static_cast<int>(integer(k, v, 0, 100000));
+    } else if (k == "solo_partners") {
+      if (!v.is_array() || v.empty()) Fail(source, k, "must be a non-empty array of scripted agents");
+      c.solo_partners.clear();
+      for (const auto& x : v) {
+        if (!x.is_string() || x.get<std::string>().empty()) Fail(source, k, "must hold scripted agent names");
+        c.solo_partners.push_back(x.get<std::string>());
+      }
     } else if (k == "rollout_shards") {
       c.rollout_shards = static_cast<int>(integer(k, v, 0, 100000));
     } else if (k == "random_start") {
@@ -211,6 +220,10 @@ std::string TrainConfigJson(const TrainConfig& c) {
             {"threads", c.threads}};
   if (c.entropy_final) j["entropy_final"] = *c.entropy_final;
   if (c.rollout_shards > 0) j["rollout_shards"] = c.rollout_shards;
+  if (c.solo_envs > 0) {
+    j["solo_envs"] = c.solo_envs;
+    j["solo_partners"] = c.solo_partners;
+  }
   return j.dump(2);
 }
 

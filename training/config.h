@@ -48,6 +48,14 @@ struct TrainConfig {
   // drawn from the iteration's, run in-process or on DDS workers (`--workers`) — the same K gives
   // the same numbers wherever the shards run. K must divide envs.
   int rollout_shards = 0;
+  // Solo episodes for cooperators (issue 26): each iteration also rolls out solo_envs environments
+  // in which the learner's partner is one of solo_partners (environment k gets partner k mod n; the
+  // learner's seat alternates): a scripted agent, or "self" (the learner in both seats), and
+  // updates on them with the main buffer.
+  // Against partners who cook by themselves, a learner otherwise learns to stay out of the way
+  // and never cooks; these episodes pay only for its own cooking. They count in env_steps.
+  int solo_envs = 0;
+  std::vector<std::string> solo_partners = {"stay"};
   // Bookkeeping.
   int log_interval = 10;         // iterations
   int checkpoint_interval = 25;  // iterations
@@ -57,6 +65,8 @@ struct TrainConfig {
 
   // The entropy bonus's coefficient at `progress` = env steps done / env_steps (clamped to [0, 1]).
   double EntropyCoefAt(double progress) const;
+  // Env steps of one iteration: (envs + solo_envs) × episode_length.
+  int64_t StepsPerIteration() const { return static_cast<int64_t>(envs + solo_envs) * episode_length; }
 };
 
 // Names of the bundled presets.

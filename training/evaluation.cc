@@ -50,7 +50,16 @@ std::vector<PartnerEval> EvaluateWith(const overcooked::Layout& layout, PartnerP
         const EnvOutcome& o = r.envs[(j * 2 + s) * episodes_per_seat + k];
         se.returns.push_back(o.sparse);
         se.deliveries.push_back(o.deliveries);
+        se.agent_delivered.push_back(o.delivered[s]);
+        se.partner_delivered.push_back(o.delivered[1 - s]);
+        se.agent_potted.push_back(o.potted[s]);
+        se.partner_potted.push_back(o.potted[1 - s]);
         all.push_back(o.sparse);
+        const double n = 2.0 * episodes_per_seat;
+        pe.agent_deliveries += o.delivered[s] / n;
+        pe.partner_deliveries += o.delivered[1 - s] / n;
+        pe.agent_pottings += o.potted[s] / n;
+        pe.partner_pottings += o.potted[1 - s] / n;
       }
     }
     const agents::Summary sm = agents::Summarize(all);

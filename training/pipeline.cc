@@ -182,6 +182,31 @@ double TestPartnerMean(const json& partners) {
   return n ? h / n : 0.0;
 }
 
+std::string ShareProblems(const json& ev) {
+  std::string out;
+  char b[160];
+  for (const char* p : {"self", "stay", "random"}) {
+    if (!ev.contains("probes") || !ev["probes"].contains(p)) {
+      out += std::string(out.empty() ? "" : "; ") + "no evaluation with " + p;
+      continue;
+    }
+    const json& e = ev["probes"][p];
+    if (e.value("agent_deliveries", 0.0) <= 0) {
+      std::snprintf(b, sizeof b, "delivers no soup with %s (return %.1f)", p, e["mean"].get<double>());
+      out += std::string(out.empty() ? "" : "; ") + b;
+    }
+  }
+  if (ev.contains("test") && ev["test"].contains("greedy")) {
+    const json& g = ev["test"]["greedy"];
+    const double a = g.value("agent_deliveries", 0.0), q = g.value("partner_deliveries", 0.0);
+    if (a + q <= 0 || a < (a + q) / 3) {
+      std::snprintf(b, sizeof b, "delivers %.2f of the team's %.2f soups with greedy (less than a third)", a, a + q);
+      out += std::string(out.empty() ? "" : "; ") + b;
+    }
+  }
+  return out;
+}
+
 // ---- The pipeline ----------------------------------------------------------------------------------
 
 json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, const PipelineOptions& o) {
@@ -338,7 +363,13 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
         json j = json::object();
         if (raw.empty()) return j;
         for (const PartnerEval& e : EvaluateWith(L, agent, raw, plan.eval_episodes, actor->config().horizon, 1000 + seed, &pool))
-          j[e.partner == "agent" ? std::string("self") : e.partner] = {{"mean", e.mean}, {"stderr", e.stderr_}};
+          j[e.partner == "agent" ? std::string("self") : e.partner] = {
+              {"mean", e.mean},
+              {"stderr", e.stderr_},
+              {"agent_deliveries", e.agent_deliveries},
+              {"partner_deliveries", e.partner_deliveries},
+              {"agent_pottings", e.agent_pottings},
+              {"partner_pottings", e.partner_pottings}};
         return j;
       };
       return json{{"checkpoint", fs::path(latest).lexically_relative(dir).generic_string()},

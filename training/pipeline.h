@@ -73,6 +73,11 @@ std::vector<std::string> PipelineStages(const PipelinePlan& plan);
 nlohmann::json RunOvercookedPipeline(const std::filesystem::path& dir, const PipelinePlan& plan,
                                      const PipelineOptions& options);
 
+// Whether a cooperator does its share (issue 26), from its evaluation.json: it delivers soups with
+// itself, with `stay` and with `random`, and at least a third of the team's soups with `greedy`.
+// Returns what it fails ("" when it passes), with the numbers.
+std::string ShareProblems(const nlohmann::json& evaluation);
+
 // The test partners' mean of one run's evaluation (every test partner but greedy and bc_*).
 double TestPartnerMean(const nlohmann::json& partners);
 

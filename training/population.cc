@@ -260,7 +260,7 @@ std::vector<SavedCheckpoint> RunCheckpoints(const fs::path& run, int member) {
   for (const fs::path& it : its) {
     const fs::path d = member >= 0 ? it / ("member_" + std::to_string(member)) : it;
     const fs::path tj = d / "trainer.json";
-    if (!fs::exists(tj)) continue;
+    if (!fs::exists(tj) || fs::exists(it / kResumeOnly)) continue;
     const nlohmann::json j = nlohmann::json::parse(ReadAll(tj.string()), nullptr, false);
     if (j.is_discarded() || !j.contains("env_steps")) continue;
     out.push_back({j["env_steps"].get<int64_t>(), d.string(), j.value("iteration", int64_t{0})});

@@ -260,7 +260,11 @@ RolloutResult RolloutEngine::Run(const EpisodePlan& plan, const std::vector<Part
       o.sparse += static_cast<double>(sparse_[2 * e]) + sparse_[2 * e + 1];
       for (int s = 0; s < 2; ++s) {
         o.shaped[s] += shaped_[2 * e + s];
-        if (events_[2 * e + s] & kDelivery) ++o.deliveries;
+        if (events_[2 * e + s] & kDelivery) {
+          ++o.deliveries;
+          ++o.delivered[s];
+        }
+        o.potted[s] += __builtin_popcount(events_[2 * e + s] & kPotting);
       }
     }
     if (N > 0) {

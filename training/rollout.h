@@ -57,6 +57,7 @@ struct EnvOutcome {
   double sparse = 0;           // team sparse return of the episode
   std::array<double, 2> shaped{};  // per seat, before f
   int deliveries = 0;          // soups delivered (delivery events)
+  std::array<int, 2> delivered{}, potted{};  // per seat: soups delivered, ingredients potted
 };
 
 struct RolloutResult {

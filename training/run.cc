@@ -62,7 +62,9 @@ nlohmann::json EvaluateTrainer(Trainer& trainer, const std::vector<EvalPartner>&
     auto seat_mean = [](const SeatEval& s) { return agents::Summarize(s.returns).mean; };
     by[partners[j].name] = {{"mean", ev[j].mean}, {"stderr", ev[j].stderr_},
                             {"seat0", seat_mean(ev[j].seat[0])}, {"seat1", seat_mean(ev[j].seat[1])},
-                            {"episodes", 2 * per_seat}};
+                            {"episodes", 2 * per_seat},
+                            {"agent_deliveries", ev[j].agent_deliveries},
+                            {"partner_deliveries", ev[j].partner_deliveries}};
     for (const SeatEval& s : ev[j].seat) all.insert(all.end(), s.returns.begin(), s.returns.end());
   }
   const agents::Summary sm = agents::Summarize(all);
@@ -97,7 +99,7 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     }
   }
   const TrainConfig& cfg = trainer.config();
-  const int64_t per_iter = static_cast<int64_t>(cfg.envs) * cfg.episode_length;
+  const int64_t per_iter = cfg.StepsPerIteration();
   const int64_t total_iters = (cfg.env_steps + per_iter - 1) / per_iter;
   const int64_t stop = o.iterations > 0 ? std::min(total_iters, trainer.iteration() + o.iterations) : total_iters;
   std::ofstream metrics(metrics_path, std::ios::app);
@@ -113,11 +115,12 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     WriteAtomic(ckpts / "latest", std::string(name) + "\n");
     res.checkpoint = (ckpts / name).string();
     saved_at = trainer.iteration();
-    if (o.keep == DriveOptions::Keep::kAll) return;
     for (const auto& e : fs::directory_iterator(ckpts)) {
       if (!e.is_directory() || e.path().filename() == name || e.path().filename().string().rfind("it_", 0) != 0)
         continue;
-      if (o.keep == DriveOptions::Keep::kLatest) {
+      // A checkpoint written only to resume a stopped job goes once a newer one exists, so a
+      // stopped and resumed run keeps the same checkpoints as an uninterrupted one.
+      if (o.keep == DriveOptions::Keep::kLatest || fs::exists(e.path() / kResumeOnly)) {
         fs::remove_all(e.path());
         continue;
       }
@@ -138,9 +141,14 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     const double sps = static_cast<double>((trainer.iteration() - start_iter) * per_iter) / std::max(el, 1e-9);
     const double eta = static_cast<double>((stop - trainer.iteration()) * per_iter) / std::max(sps, 1e-9);
     if (o.tty || trainer.iteration() % cfg.log_interval == 0 || trainer.iteration() == stop) {
-      std::snprintf(buf, sizeof buf, "%sit %lld/%lld  steps %lld  %.0f steps/s  ETA %.0f s  return %.1f  entropy %.2f%s",
+      // Soups by the learner's seats beside its partners' (pool / VAE methods).
+      char who[96] = "";
+      if (s.extra.contains("partner_deliveries"))
+        std::snprintf(who, sizeof who, "  soups own %.2f partner %.2f", s.extra["own_deliveries"].get<double>(),
+                      s.extra["partner_deliveries"].get<double>());
+      std::snprintf(buf, sizeof buf, "%sit %lld/%lld  steps %lld  %.0f steps/s  ETA %.0f s  return %.1f%s  entropy %.2f%s",
                     o.tty ? "\r" : "", static_cast<long long>(trainer.iteration()), static_cast<long long>(stop),
-                    static_cast<long long>(trainer.env_steps()), sps, eta, s.sparse_return, s.entropy,
+                    static_cast<long long>(trainer.env_steps()), sps, eta, s.sparse_return, who, s.entropy,
                     o.tty ? "   " : "\n");
       log(buf);
     }
@@ -159,7 +167,10 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
       log(buf);
     }
     if (o.stop && o.stop->Due() && trainer.iteration() < stop) {
-      if (saved_at != trainer.iteration()) save();
+      if (saved_at != trainer.iteration()) {
+        save();
+        WriteAtomic(ckpts / fs::path(res.checkpoint).filename() / kResumeOnly, "written when the job stopped\n");
+      }
       metrics.flush();
       if (o.tty) log("\n");
       std::snprintf(buf, sizeof buf, "stopping %s at iteration %lld (checkpoint saved; it resumes from there)\n",

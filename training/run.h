@@ -76,6 +76,10 @@ struct DriveResult {
   std::string checkpoint;  // the latest checkpoint's directory
 };
 
+// A file in a checkpoint that was written only because a job stopped there (--stop-after): it is
+// resumed from but never extracted, and removed once a newer checkpoint is written.
+inline constexpr const char* kResumeOnly = "resume_only";
+
 // Iterates the trainer to the stop point: one metrics line per iteration, a checkpoint every
 // checkpoint_interval iterations, at every evaluation and at the end, and an evaluation every
 // eval_interval iterations and at the last iteration of the budget.

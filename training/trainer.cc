@@ -62,6 +62,11 @@ MappoTrainer::MappoTrainer(const TrainConfig& config, const std::string& layout,
   mappo_ = std::make_unique<Mappo>(config, LearnerConfig(config, layout_, algorithm, seed), critic_channels, seed,
                                    pool_.get(), critics);
   engine_ = std::make_unique<RolloutEngine>(layout_, config.envs, config.episode_length, pool_.get());
+  if (config.solo_envs > 0) {
+    solo_engine_ = std::make_unique<RolloutEngine>(layout_, config.solo_envs, config.episode_length, pool_.get());
+    for (const std::string& spec : config.solo_partners)
+      solo_partners_.push_back(spec == "self" ? nullptr : std::make_unique<ScriptedPartner>(spec));
+  }
 }
 
 std::unique_ptr<nn::ScopedGemmPrecision> MappoTrainer::ScopePrecision(IterationStats& st) {
@@ -92,20 +97,35 @@ RolloutOptions MappoTrainer::CurrentRolloutOptions(const std::vector<float>& id_
 
 void MappoTrainer::TallyRollout(const RolloutResult& r, IterationStats& st) {
   double sparse = 0, shaped = 0, deliveries = 0;
-  int learner_seats = 0;
+  double own_soups = 0, partner_soups = 0, own_pots = 0, partner_pots = 0;
+  int learner_seats = 0, partner_seats = 0;
   for (const EnvOutcome& o : r.envs) {
     sparse += o.sparse;
     deliveries += o.deliveries;
     for (int s = 0; s < 2; ++s)
       if (o.seats[s] == kLearner) {
         shaped += o.shaped[s];
+        own_soups += o.delivered[s];
+        own_pots += o.potted[s];
         ++learner_seats;
+      } else {
+        partner_soups += o.delivered[s];
+        partner_pots += o.potted[s];
+        ++partner_seats;
       }
   }
   const double E = static_cast<double>(r.envs.size());
   st.sparse_return = sparse / E;
   st.shaped_return = learner_seats ? shaped / learner_seats : 0;
   st.deliveries = deliveries / E;
+  // Who did the work (per seat and episode): the learner's own soups and pottings beside its
+  // partners' (self-play: both seats are the learner's; no partner figures).
+  st.extra["own_deliveries"] = learner_seats ? own_soups / learner_seats : 0.0;
+  st.extra["own_pottings"] = learner_seats ? own_pots / learner_seats : 0.0;
+  if (partner_seats) {
+    st.extra["partner_deliveries"] = partner_soups / partner_seats;
+    st.extra["partner_pottings"] = partner_pots / partner_seats;
+  }
 }
 
 void MappoTrainer::TallyUpdate(const MappoStats& ms, IterationStats& st) {
@@ -139,12 +159,47 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
   TallyRollout(last_, st);
   st.inference_s = last_.inference_s;
   env_steps_ += last_.env_steps;
+  std::vector<UpdateTerm> terms = {UpdateTerm{&buffer_, 0, 1.0}};
+  if (solo_engine_) {
+    // Solo episodes: the learner with a scripted partner, its seat alternating; their own stream.
+    Rng srng = Rng(seed_).Fork(0x534F4C4Full + (static_cast<uint64_t>(iteration_) << 32));  // "SOLO"
+    EpisodePlan sp;
+    const int n = static_cast<int>(solo_partners_.size());
+    sp.seats.resize(config_.solo_envs);
+    // "self": the learner in both seats (self-play); otherwise scripted partner k mod n.
+    std::vector<PartnerPolicy*> solo;
+    std::vector<int> index(n, -1);
+    for (int k = 0; k < n; ++k)
+      if (solo_partners_[k]) {
+        index[k] = static_cast<int>(solo.size());
+        solo.push_back(solo_partners_[k].get());
+      }
+    for (int e = 0; e < config_.solo_envs; ++e) {
+      sp.seats[e][e % 2] = kLearner;
+      sp.seats[e][1 - e % 2] = index[e % n] < 0 ? kLearner : index[e % n];
+    }
+    if (config_.random_start) sp.starts = RandomStarts(layout_, config_.solo_envs, srng);
+    RolloutOptions so = ro;
+    if (!id_planes.empty()) so.id_planes.assign(solo.size(), 0.f);  // scripted partners: plane 0
+    const RolloutResult r = solo_engine_->Run(sp, solo, &nets, &solo_buffer_, so, srng);
+    double sparse = 0, own = 0;
+    for (const EnvOutcome& o : r.envs) {
+      sparse += o.sparse / r.envs.size();
+      for (int s = 0; s < 2; ++s)
+        if (o.seats[s] == kLearner) own += o.shaped[s] / r.envs.size();
+    }
+    st.extra["solo_sparse_return"] = sparse;
+    st.extra["solo_shaped_return"] = own;
+    st.inference_s += r.inference_s;
+    env_steps_ += r.env_steps;
+    terms.push_back(UpdateTerm{&solo_buffer_, 0, 1.0});
+  }
   st.rollout_s = Since(t0);
   const auto t1 = Clock::now();
   if (before_update_) before_update_(buffer_, st);
   Rng update_rng = Rng(seed_).Fork(1u << 30 | static_cast<uint64_t>(iteration_));
-  mappo_->ComputeAdvantages(buffer_);
-  TallyUpdate(mappo_->Update({UpdateTerm{&buffer_, 0, 1.0}}, st.entropy_coef, update_rng), st);
+  for (const UpdateTerm& u : terms) mappo_->ComputeAdvantages(*u.buffer);
+  TallyUpdate(mappo_->Update(terms, st.entropy_coef, update_rng), st);
   st.update_s = Since(t1);
   ++iteration_;
   st.iteration = iteration_;

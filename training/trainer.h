@@ -120,6 +120,10 @@ class MappoTrainer : public Trainer {
   int64_t env_steps_ = 0;
   bool warned_precision_ = false;
   BufferHook before_update_;
+  // Solo episodes (config solo_envs): their engine, scripted partners and buffer.
+  std::unique_ptr<RolloutEngine> solo_engine_;
+  std::vector<std::unique_ptr<PartnerPolicy>> solo_partners_;
+  TrajectoryBuffer solo_buffer_;
   RolloutCollector* collector_ = nullptr;
   std::unique_ptr<LocalCollector> local_;
 };

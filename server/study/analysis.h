@@ -12,13 +12,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "agents/stats.h"
 #include "server/store/sqlite.h"
 
 namespace goat::server::study {
 
-// Statistics (exposed for the tests).
-double StudentTCdf(double t, double df);        // P(T ≤ t)
-double StudentTQuantile(double p, double df);   // the t with P(T ≤ t) = p
+// Statistics (exposed for the tests; agents/stats.h).
+using agents::StudentTCdf;
+using agents::StudentTQuantile;
 struct Test {
   double statistic = 0;
   double p = 1;
