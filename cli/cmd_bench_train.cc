@@ -43,6 +43,7 @@ struct BenchTrainArgs {
   std::string anchor_dir;  // the shared torch-anchor folder
   bool real = true;        // also the real case (fast network against a pool, with evaluation)
   int pool = 9;            // its pool: feed-forward members of the fast population preset
+  std::string real_preset = "fast";
 };
 
 std::string DefaultAnchorDir() {
@@ -174,7 +175,7 @@ nlohmann::json Measure(const std::string& layout, const std::string& net, const 
 // iterations, eval_episodes with each of two network partners and greedy), timed over one
 // evaluation period. Its env_steps_per_s counts training steps only, over all of the time.
 nlohmann::json MeasureReal(const std::string& layout, const BenchTrainArgs& a) {
-  training::TrainConfig c = training::LoadTrainConfig("fast");
+  training::TrainConfig c = training::LoadTrainConfig(a.real_preset);
   c.threads = a.threads;
   const training::TrainConfig pop = training::LoadTrainConfig("fast_sp");
   const overcooked::Layout L = overcooked::Layout::Load(layout, overcooked::LayoutOptions{c.old_dynamics});
@@ -322,6 +323,8 @@ void RegisterBenchTrain(CLI::App& bench, std::function<int()>& runner) {
   t->add_flag("!--no-bf16", args->bf16, "skip the bfloat16 measurements");
   t->add_flag("!--no-real", args->real, "skip the real case (fast cooperator against a network pool, with evaluation)");
   t->add_option("--pool", args->pool, "the real case's pool size")->capture_default_str()->check(CLI::Range(1, 64));
+  t->add_option("--real-preset", args->real_preset, "the real case's cooperator preset (name or JSON file)")
+      ->capture_default_str();
   runner = [args, t] { return t->parsed() ? RunBenchTrain(*args) : -1; };
 }
 

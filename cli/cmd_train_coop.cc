@@ -12,6 +12,7 @@
 #include "cli/train_workers.h"
 #include "game/check.h"
 #include "training/cooperator.h"
+#include "training/methods.h"
 #include "training/population.h"
 
 namespace goat::cli {
@@ -82,6 +83,8 @@ void AddCommon(CLI::App* c, CoopArgs& a) {
                 "population whose held-out mid/final members evaluate the cooperator (repeatable; a pool's own "
                 "held-out members always do)");
   c->add_option("--eval-agent", a.spec.eval_agents, "scripted evaluation partner, e.g. greedy (repeatable)");
+  c->add_option("--init-actor", a.spec.init_actor,
+                "a new run's learner starts from this checkpoint's actor (same network and layout; e.g. a self-play run)");
   AddWorkerOptions(c, a.w);
 }
 
@@ -101,12 +104,11 @@ void RegisterTrainCoop(CLI::App& train, std::function<int()>& runner) {
 
 void RegisterTrainLatent(CLI::App& train, std::function<int()>& runner) {
   std::vector<std::pair<CLI::App*, std::shared_ptr<CoopArgs>>> subs;
-  const std::pair<const char*, const char*> methods[] = {
-      {"gamma", "GAMMA (MEP+GAMMA): a cooperator against VAE partners with z ~ N(0, I) per environment and episode"},
-      {"goat", "GOAT: a cooperator against VAE partners whose latents an adversary picks to maximise regret "
-               "(partner self-play return - cross-play return)"},
-      {"minimax", "MiniMax ablation: GOAT's adversary minimising the cooperator's cross-play return"}};
-  for (const auto& [name, help] : methods) {
+  // One command per latent method of the table (settings variants such as goat_paper are flags).
+  for (const training::MethodInfo& mi : training::Methods()) {
+    if (mi.source != training::PartnerSource::kVae || mi.adversary == "paper") continue;
+    const char* name = mi.name.c_str();
+    const std::string& help = mi.help;
     auto a = std::make_shared<CoopArgs>();
     a->spec.method = name;
     CLI::App* c = train.add_subcommand(name, help);

@@ -29,6 +29,7 @@ int RunTrainPop(const PopArgs& a) {
     members.push_back({{"name", m.name}, {"role", m.role}, {"env_steps", m.env_steps}, {"logged_return", m.logged_return}});
   std::printf("%s\n", nlohmann::json{{"population", a.out}, {"method", p.method}, {"layout", p.layout},
                                      {"pool", p.WithRole("pool").size()}, {"held_out", p.WithRole("held_out").size()},
+                                     {"validation", p.WithRole("validation").size()},
                                      {"members", members}}
                           .dump()
                           .c_str());
@@ -52,8 +53,12 @@ void RegisterTrainPop(CLI::App& train, std::function<int()>& runner) {
   p->add_option("--members", a->request.members, "sp: seeds; mep: members N")->capture_default_str()
       ->check(CLI::Range(1, 64));
   p->add_option("--held-out", a->request.held_out,
-                 "sp: the last seeds kept out of the pool for evaluation (default 1; mep: 0)")
+                 "sp, mep: the last members kept out of the pool (and the VAE's data) as test partners (default: sp 1, "
+                 "mep 0)")
       ->check(CLI::Range(0, 63));
+  p->add_option("--validation", a->request.validation,
+                 "sp: seeds before the held-out ones kept out of the pool for choosing settings (role validation)")
+      ->capture_default_str()->check(CLI::Range(0, 63));
   p->add_option("--w-xp", a->request.w_xp, "comedi: weight of the cross-play term (it enters negated)")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 100.0));

@@ -89,6 +89,14 @@ json CooperatorInfo(const fs::path& dir, const CooperatorSpec& s) {
   }
   r["layout"] = layout;
   r["eval_role"] = s.eval_role;
+  if (!s.init_actor.empty()) {
+    std::unique_ptr<agents::ActorNetwork> a(agents::LoadCheckpoint(s.init_actor));
+    const agents::CheckpointConfig& c = a->config();
+    if (c.layout != layout || (c.type == "recurrent") != cfg.recurrent || c.hidden != cfg.hidden ||
+        c.conv != std::array<int, 3>{cfg.conv_channels[0], cfg.conv_channels[1], cfg.conv_channels[2]})
+      throw InputError("--init-actor " + s.init_actor + ": not the run's network on " + layout);
+    r["init_actor"] = Stored(dir, s.init_actor);
+  }
   json eval_pools = json::array();
   for (const std::string& e : s.eval_pools) {
     const Population ep = LoadPopulation(e);
@@ -188,6 +196,10 @@ CooperatorResult TrainCooperator(const fs::path& dir, const CooperatorSpec* spec
       eval.push_back({name, std::make_shared<NetworkPartner>(a, name)});
     }
   if (opt.collector) trainer->set_collector(opt.collector);  // checks the run can use it
+  if (spec && !spec->init_actor.empty()) {
+    std::unique_ptr<agents::ActorNetwork> a(agents::LoadCheckpoint(spec->init_actor));
+    trainer->actor().module().LoadState(a->module().State());
+  }
   DriveOptions o;
   o.iterations = opt.iterations;
   o.resume = spec == nullptr;

@@ -31,6 +31,9 @@ struct CooperatorSpec {
   std::string eval_role = "held_out";    // which members of the pools evaluate during training
   std::vector<std::string> eval_agents;  // scripted specs
   std::string partner;                   // bcrl: the frozen partner's checkpoint (a BC proxy)
+  // A checkpoint whose actor the learner starts from (same architecture; e.g. a self-play run of
+  // the cooperator's network, so that it can cook before it meets partners who cook without it).
+  std::string init_actor;
   // Checkpoints that evaluate too (e.g. bc_test): name → checkpoint directory.
   std::vector<std::pair<std::string, std::string>> eval_checkpoints;
   std::string matmul;                    // empty: the preset's

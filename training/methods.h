@@ -23,6 +23,7 @@ struct MethodInfo {
   std::string objective;        // goat trainer: regret or minimax
   std::string adversary;        // goat trainer: code or paper settings
   bool bundled = false;         // copied to checkpoints/ by --bundle (the study's partner types)
+  std::string help;             // one line for --help (the commands that train it)
 };
 
 // Every method, in the report's order.

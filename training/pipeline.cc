@@ -13,6 +13,7 @@
 #include "training/methods.h"
 #include "training/population.h"
 #include "training/run.h"
+#include "training/self_play.h"
 #include "training/vae.h"
 
 namespace goat::training {
@@ -88,6 +89,7 @@ PipelinePlan PipelinePlan::For(const std::string& layout, const std::string& pre
     else if (k == "gate") p.gate = number(k, v, 0);
     else if (k == "gate_steps") p.gate_steps = integer(k, v, 0, int64_t{1} << 40);
     else if (k == "bc_epochs") p.bc_epochs = static_cast<int>(integer(k, v, 1, 100000));
+    else if (k == "coop_init_steps") p.coop_init_steps = integer(k, v, 0, int64_t{1} << 40);
     else BadPlan(src, k, "unknown key");
   }
   for (const char* k : {"pop_preset", "mep_preset", "coop_preset", "vae_preset"})
@@ -113,7 +115,7 @@ json PlanJson(const PipelinePlan& p) {
           {"comedi_members", p.comedi_members}, {"seeds", p.seeds},   {"seeds_per_method", p.seeds_per_method},
           {"kappa", p.kappa},           {"eval_episodes", p.eval_episodes},
           {"gate", p.gate},             {"gate_steps", p.gate_steps},   {"methods", p.methods},
-          {"human_data", p.human_data}, {"bc_epochs", p.bc_epochs}};
+          {"human_data", p.human_data}, {"bc_epochs", p.bc_epochs}, {"coop_init_steps", p.coop_init_steps}};
 }
 
 bool Uses(const PipelinePlan& p, PartnerSource s, const std::string& population = "") {
@@ -152,6 +154,12 @@ PopulationRequest PopRequest(const PipelinePlan& plan, const std::string& method
 
 std::string CoopStage(const std::string& method, int seed) { return "coop_" + method + "_seed" + std::to_string(seed); }
 
+int MaxSeeds(const PipelinePlan& p) {
+  int n = 0;
+  for (const std::string& m : p.methods) n = std::max(n, p.SeedsOf(m));
+  return n;
+}
+
 }  // namespace
 
 std::vector<std::string> PipelineStages(const PipelinePlan& plan) {
@@ -166,6 +174,8 @@ std::vector<std::string> PipelineStages(const PipelinePlan& plan) {
   }
   if (n.vae) s.push_back("vae");
   if (n.bc) s.push_back("bc");
+  if (plan.coop_init_steps > 0)
+    for (int k = 1; k <= MaxSeeds(plan); ++k) s.push_back("coop_init_seed" + std::to_string(k));
   for (const std::string& m : plan.methods)
     for (int k = 1; k <= plan.SeedsOf(m); ++k) s.push_back(CoopStage(m, k));
   return s;
@@ -381,6 +391,44 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
                                    std::to_string(actor->config().horizon) + "-step episodes, " +
                                    (actor->config().old_dynamics ? "old" : "new") + " dynamics"}};
     };
+    // The cooperators' self-play start (one per seed, shared by every method's seed k).
+    auto init_dir = [&](int k) { return dir / "coop_init" / ("seed" + std::to_string(k)); };
+    if (plan.coop_init_steps > 0)
+      for (int k = 1; k <= MaxSeeds(plan); ++k) {
+        const std::string rel = init_dir(k).lexically_relative(dir).generic_string();
+        StageManifest m;
+        m.roots = {rel};
+        m.keep = {rel + "/run.json", rel + "/metrics.jsonl", rel + "/checkpoints/latest",
+                  rel + "/checkpoints/it_*/model.safetensors", rel + "/checkpoints/it_*/config.json",
+                  rel + "/checkpoints/it_*/trainer.json"};
+        runner.Run("coop_init_seed" + std::to_string(k), m, [&] {
+          TrainConfig c = LoadTrainConfig(plan.coop_preset);
+          if (!plan.matmul.empty()) c.matmul = plan.matmul;
+          if (plan.threads > 0) c.threads = plan.threads;
+          c.solo_envs = 0;
+          c.env_steps = plan.coop_init_steps;
+          const uint64_t seed = 5000 + static_cast<uint64_t>(k);
+          const bool exists = fs::exists(init_dir(k) / "run.json");
+          RunDirectory run = exists ? RunDirectory::Open(init_dir(k))
+                                    : RunDirectory::Create(init_dir(k), json{{"command", "train sp"},
+                                                                             {"purpose", "the cooperators' self-play start"},
+                                                                             {"layout", plan.layout},
+                                                                             {"seed", seed},
+                                                                             {"preset", plan.coop_preset},
+                                                                             {"config", json::parse(TrainConfigJson(c))}});
+          SelfPlayTrainer trainer(run.config(), plan.layout, seed);
+          DriveOptions d;
+          d.resume = exists;
+          d.log = o.log;
+          d.tty = o.tty;
+          d.stop = o.stop;
+          d.keep = DriveOptions::Keep::kLatest;
+          d.eval_partners = {{"self", nullptr}};
+          const DriveResult res = Drive(run, trainer, d);
+          return json{{"env_steps", res.env_steps},
+                      {"checkpoint", fs::path(res.checkpoint).lexically_relative(dir).generic_string()}};
+        });
+      }
     for (const std::string& method : plan.methods) {
       const MethodInfo& mi = Method(method);
       for (int k = 1; k <= plan.SeedsOf(method); ++k) {
@@ -405,6 +453,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
             s.pool = (mi.pool_population == "sp" ? sp_dir : mi.pool_population == "mep" ? mep_dir : comedi_dir).string();
           s.vae = vae_dir.string();
           s.kappa = plan.kappa;
+          if (plan.coop_init_steps > 0) s.init_actor = RunDirectory::Open(init_dir(k)).Latest();
           CooperatorRunOptions ro;
           ro.threads = plan.threads;
           ro.log = o.log;
@@ -416,11 +465,7 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
           CompactMetrics(run_dir);
           const json ev = evaluate(run_dir, static_cast<uint64_t>(k));
           WriteAtomic(run_dir / "evaluation.json", ev.dump(2) + "\n");
-          // Only the final checkpoint's actor stays.
-          for (const auto& e : fs::directory_iterator(run_dir / "checkpoints"))
-            if (e.is_directory())
-              for (const char* f : {"trainer.safetensors", "adversary.safetensors", "adversary_adam.safetensors"})
-                fs::remove(e.path() / f);
+          // Only the final checkpoint's actor stays (the manifest drops the optimiser state).
           return json{{"iterations", res.iterations}, {"env_steps", res.env_steps},
                       {"checkpoint", fs::path(res.checkpoint).lexically_relative(dir).generic_string()},
                       {"test_mean", TestPartnerMean(ev["test"])}};

@@ -51,6 +51,10 @@ struct PipelinePlan {
   // (second half, a test partner of every method) are trained from them (§2.2.5).
   std::string human_data;
   int bc_epochs = 100;
+  // Self-play steps of the cooperator's own network before it meets any partner (0: none): seed k
+  // of every method starts from the actor of stage coop_init_seed<k> (issue 26: a cooperator that
+  // first meets partners who cook by themselves learns to stay out of their way and never cooks).
+  int64_t coop_init_steps = 0;
   int threads = 0;
   std::string matmul;
   // From training/presets/pipeline_<preset>.json (strict: unknown keys and wrong types fail).

@@ -179,6 +179,11 @@ IterationStats MappoTrainer::IterateWith(const std::vector<PartnerPolicy*>& part
       sp.seats[e][1 - e % 2] = index[e % n] < 0 ? kLearner : index[e % n];
     }
     if (config_.random_start) sp.starts = RandomStarts(layout_, config_.solo_envs, srng);
+    // Self-play only: one unseated placeholder keeps the critic's policy-id planes in the input.
+    if (solo.empty() && !id_planes.empty()) {
+      if (!solo_placeholder_) solo_placeholder_ = std::make_unique<ScriptedPartner>("stay");
+      solo.push_back(solo_placeholder_.get());
+    }
     RolloutOptions so = ro;
     if (!id_planes.empty()) so.id_planes.assign(solo.size(), 0.f);  // scripted partners: plane 0
     const RolloutResult r = solo_engine_->Run(sp, solo, &nets, &solo_buffer_, so, srng);

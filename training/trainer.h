@@ -122,7 +122,8 @@ class MappoTrainer : public Trainer {
   BufferHook before_update_;
   // Solo episodes (config solo_envs): their engine, scripted partners and buffer.
   std::unique_ptr<RolloutEngine> solo_engine_;
-  std::vector<std::unique_ptr<PartnerPolicy>> solo_partners_;
+  std::vector<std::unique_ptr<PartnerPolicy>> solo_partners_;  // null: "self"
+  std::unique_ptr<PartnerPolicy> solo_placeholder_;
   TrajectoryBuffer solo_buffer_;
   RolloutCollector* collector_ = nullptr;
   std::unique_ptr<LocalCollector> local_;

@@ -198,7 +198,7 @@ PY
 # Bad requests.
 expect2() { "$@" > /dev/null 2> "$work/bad.err"; [[ $? == 2 ]] || fail "not refused: $*"; }
 expect2 "$goat" train pop --method sp --layout cramped_room --preset "$work/tiny.json" --out "$work/sp"
-expect2 "$goat" train pop --method mep --members 2 --held-out 1 --layout cramped_room --preset "$work/tiny.json" --out "$work/x1"
+expect2 "$goat" train pop --method mep --members 2 --held-out 2 --layout cramped_room --preset "$work/tiny.json" --out "$work/x1"
 expect2 "$goat" train pop --method mep --members 1 --layout cramped_room --preset "$work/tiny.json" --out "$work/x2"
 expect2 "$goat" train pop --method sp --layout cramped_room --preset smoke --out "$work/x3"
 expect2 "$goat" train pop --method sp --layout no_such_kitchen --preset "$work/tiny.json" --out "$work/x4"

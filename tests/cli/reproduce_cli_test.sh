@@ -104,7 +104,8 @@ assert [m["role"] for m in pop["members"]].count("held_out") == 3, pop
 com = json.load(open(got + "/pops/comedi/population.json"))
 assert [m["name"] for m in com["members"]] == ["comedi1_final", "comedi2_final"], com
 md = open(got + "/report.md").read()
-assert "| goat | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
+assert "(`goat`) | 1 |" in md and "curves.png" in md and "matrix.png" in md, md
+assert "Probes" in md and "own soups with greedy" in md and "GOAT's paired difference" in md, md
 assert "VAE (kappa 100): epoch" in md and "marginal-action baseline" in md, md
 for f in ["curves.png", "matrix.png"]:
     assert os.path.getsize(os.path.join(got, f)) > 1000, f
@@ -114,7 +115,16 @@ PY
 out="$work/ref/pipe"
 # --bundle on the finished pipeline copies the final cooperators (no stage runs again) and writes
 # the index; the agent names it gives are accepted by goat eval.
-run "$work/ref" --bundle "$work/ck" > /dev/null 2> "$work/bundle.err" || fail "bundle: $(tail -3 "$work/bundle.err")"
+# Cooperators that do not do their share are refused unless --bundle-unchecked (smoke ones often
+# cannot cook alone); what each fails is named.
+run "$work/ref" --bundle "$work/ck" > /dev/null 2> "$work/bundle.err"
+rc=$?
+if [[ $rc != 0 ]]; then
+  [[ $rc == 2 ]] && grep -q "do not do their share" "$work/bundle.err" || fail "bundle refusal: $(tail -3 "$work/bundle.err")"
+  [[ ! -e "$work/ck/index.json" ]] || fail "a refused bundle wrote an index"
+  run "$work/ref" --bundle "$work/ck" --bundle-unchecked > /dev/null 2> "$work/bundle.err" \
+    || fail "bundle: $(tail -3 "$work/bundle.err")"
+fi
 grep -q "== stage" "$work/bundle.err" && fail "bundling ran a stage again"
 python3 - "$work/ck" <<'PY' || fail "bundle contents"
 import json, os, sys
@@ -132,6 +142,9 @@ for e in idx:
     assert t["run"]["config"]["env_steps"] > 0 and t["stage"] == "coop_%s_seed1" % e["method"], t
     ev = json.load(open(d + "/evaluation.json"))
     assert set(ev["test"]) == {"sp2_mid", "sp2_final", "greedy"} and "self" in ev["probes"], ev
+    assert "agent_deliveries" in ev["test"]["greedy"] and "partner_pottings" in ev["probes"]["stay"], ev
+    share = t["does_its_share"]
+    assert share is True or "soup" in share, share
 PY
 GOAT_CHECKPOINTS="$work/ck" "$goat" eval --layout cramped_room --agents goat:cramped_room:seed1 --partners greedy \
   --episodes 1 > "$work/eval.out" 2> "$work/eval.err" || fail "a bundled agent does not play: $(tail -3 "$work/eval.err")"
