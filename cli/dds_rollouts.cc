@@ -85,6 +85,8 @@ training::ShardOutput ToShard(dds::ResultMsg& r, const training::ShardOrder& ord
     x.sparse = o.sparse;
     x.shaped = {o.shaped0, o.shaped1};
     x.deliveries = o.deliveries;
+    x.delivered = {o.delivered0, o.delivered1};
+    x.potted = {o.potted0, o.potted1};
     out.result.envs.push_back(x);
   }
   const size_t joint = job.options.record_actions ? static_cast<size_t>(job.horizon) * E * 2 : 0;
@@ -133,7 +135,8 @@ training::ShardOutput ToShard(dds::ResultMsg& r, const training::ShardOrder& ord
 dds::ResultMsg FromShard(training::ShardOutput& s, const ov::Layout& layout) {
   dds::ResultMsg r;
   for (const auto& e : s.result.envs)
-    r.outcomes.push_back({e.seats[0], e.seats[1], e.sparse, e.shaped[0], e.shaped[1], e.deliveries});
+    r.outcomes.push_back({e.seats[0], e.seats[1], e.sparse, e.shaped[0], e.shaped[1], e.deliveries, e.delivered[0],
+                          e.delivered[1], e.potted[0], e.potted[1]});
   r.inference_s = s.result.inference_s;
   r.env_steps = s.result.env_steps;
   r.joint_actions = s.result.actions;

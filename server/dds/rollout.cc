@@ -315,7 +315,8 @@ std::optional<ResultMsg> ReadResult(const goat_dds_RolloutResult& r) {
   m.h_critic = Vec<float>(r.h_critic);
   for (uint32_t i = 0; i < r.outcomes._length; ++i) {
     const goat_dds_EnvOutcome& o = r.outcomes._buffer[i];
-    m.outcomes.push_back({o.seat0, o.seat1, o.sparse, o.shaped0, o.shaped1, o.deliveries});
+    m.outcomes.push_back(
+        {o.seat0, o.seat1, o.sparse, o.shaped0, o.shaped1, o.deliveries, o.delivered0, o.delivered1, o.potted0, o.potted1});
   }
   m.joint_actions = Vec<uint8_t>(r.joint_actions);
   m.inference_s = r.inference_s;
@@ -532,7 +533,9 @@ void WriteResult(dds_entity_t writer, const ResultMsg& m) {
   View(r.h_actor, m.h_actor);
   View(r.h_critic, m.h_critic);
   std::vector<goat_dds_EnvOutcome> outcomes;
-  for (const auto& o : m.outcomes) outcomes.push_back({o.seat0, o.seat1, o.sparse, o.shaped0, o.shaped1, o.deliveries});
+  for (const auto& o : m.outcomes)
+    outcomes.push_back(
+        {o.seat0, o.seat1, o.sparse, o.shaped0, o.shaped1, o.deliveries, o.delivered0, o.delivered1, o.potted0, o.potted1});
   View(r.outcomes, outcomes);
   View(r.joint_actions, m.joint_actions);
   r.inference_s = m.inference_s;

@@ -67,6 +67,7 @@ struct OutcomeMsg {
   int seat0 = 0, seat1 = 0;
   double sparse = 0, shaped0 = 0, shaped1 = 0;
   int deliveries = 0;
+  int delivered0 = 0, delivered1 = 0, potted0 = 0, potted1 = 0;
 };
 
 struct ResultMsg {
