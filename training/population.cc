@@ -221,18 +221,21 @@ Population LoadPopulation(const fs::path& dir) {
   return p;
 }
 
+nlohmann::json MemberJson(const PopulationMember& m) {
+  return {{"name", m.name},
+          {"seed", m.seed},
+          {"stage", m.stage},
+          {"role", m.role},
+          {"iteration", m.iteration},
+          {"env_steps", m.env_steps},
+          {"logged_return", m.logged_return},
+          {"target", m.target},
+          {"agent", m.agent}};
+}
+
 void SavePopulation(const Population& p) {
   nlohmann::json members = nlohmann::json::array();
-  for (const PopulationMember& m : p.members)
-    members.push_back({{"name", m.name},
-                       {"seed", m.seed},
-                       {"stage", m.stage},
-                       {"role", m.role},
-                       {"iteration", m.iteration},
-                       {"env_steps", m.env_steps},
-                       {"logged_return", m.logged_return},
-                       {"target", m.target},
-                       {"agent", m.agent}});
+  for (const PopulationMember& m : p.members) members.push_back(MemberJson(m));
   const nlohmann::json j = {{"method", p.method}, {"layout", p.layout}, {"preset", p.preset},
                             {"seed", p.seed},     {"members", members}};
   WriteAtomic(p.dir / "population.json", j.dump(2) + "\n");
@@ -294,18 +297,6 @@ nlohmann::json RequestJson(const PopulationRequest& r, const TrainConfig& cfg) {
           {"members", r.members}, {"held_out", r.held_out}, {"validation", r.validation},
           {"alpha", r.alpha},   {"w_xp", r.w_xp},         {"w_mp", r.w_mp},
           {"seed", r.seed},     {"config", nlohmann::json::parse(TrainConfigJson(cfg))}};
-}
-
-nlohmann::json MemberJson(const PopulationMember& m) {
-  return {{"name", m.name},
-          {"seed", m.seed},
-          {"stage", m.stage},
-          {"role", m.role},
-          {"iteration", m.iteration},
-          {"env_steps", m.env_steps},
-          {"logged_return", m.logged_return},
-          {"target", m.target},
-          {"agent", m.agent}};
 }
 
 // Copies a trainer checkpoint's actor (model.safetensors + config.json) into a member folder, with

@@ -123,6 +123,8 @@ struct Population {
 Population LoadPopulation(const std::filesystem::path& dir);
 // Writes population.json atomically.
 void SavePopulation(const Population& p);
+// One member as population.json (and a member's member.json) records it.
+nlohmann::json MemberJson(const PopulationMember& m);
 
 // The members of a population with a role (and, when stages is not empty, one of those stages) as
 // frozen partners in memory, named "<member>".
