@@ -10,7 +10,7 @@ SANITIZE_DIR ?= build-sanitize
 # only when missing).
 DEB_PACKAGES := build-essential cmake pkg-config libcli11-dev nlohmann-json3-dev zlib1g-dev libeigen3-dev \
                 libgtest-dev libgmock-dev libboost-dev libopencv-dev libspdlog-dev libsqlite3-dev cyclonedds-dev cyclonedds-tools
-TEST_DEB_PACKAGES := chromium
+TEST_DEB_PACKAGES := chromium git
 
 # $(call install_missing,PACKAGES)
 define install_missing
