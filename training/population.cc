@@ -519,6 +519,18 @@ nlohmann::json TrainPopulationUnit(const fs::path& dir, const PopulationJob& job
       if (o.log) o.log(buf);
     }
   };
+  // The unit's env steps (the run's last logged line), for the stage's steps per second.
+  {
+    std::istringstream lines(ReadAll((run_dir / "metrics.jsonl").string()));
+    std::string line;
+    int64_t steps = 0;
+    while (std::getline(lines, line)) {
+      const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+      if (!j.is_discarded() && j.contains("env_steps") && j["env_steps"].is_number_integer())
+        steps = std::max(steps, j["env_steps"].get<int64_t>());
+    }
+    record["env_steps"] = steps;
+  }
   if (r.method == "sp") {
     add(name, static_cast<int64_t>(r.seed + static_cast<uint64_t>(k)), RoleOf(r, k), -1);
   } else if (r.method == "comedi") {

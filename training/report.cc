@@ -298,13 +298,21 @@ std::string PipelineReport(const fs::path& dir, const json& r, const ReportFigur
   }
   std::snprintf(b, sizeof b, " (gate %.0f: %s).\n", g["gate"].get<double>(), g["passed"].get<bool>() ? "passed" : "FAILED");
   md << b;
-  md << "\n| stage | wall time (s) | jobs |\n|---|---|---|\n";
+  md << "\n| stage | wall time (s) | jobs | env steps | env steps/s |\n|---|---|---|---|---|\n";
   double longest = 0;
   std::string longest_name;
   for (auto it = r["stages_wall_s"].begin(); it != r["stages_wall_s"].end(); ++it) {
     const json st = json::parse(ReadAll((dir / "stages" / (it.key() + ".json")).string()), nullptr, false);
     const int jobs = st.is_discarded() ? 1 : st.value("jobs", 1);
-    std::snprintf(b, sizeof b, "| %s | %.0f | %d |\n", it.key().c_str(), it.value().get<double>(), jobs);
+    const int64_t steps = !st.is_discarded() && st.contains("env_steps") && st["env_steps"].is_number_integer()
+                              ? st["env_steps"].get<int64_t>()
+                              : 0;
+    const double wall = it.value().get<double>();
+    if (steps > 0 && wall > 0)
+      std::snprintf(b, sizeof b, "| %s | %.0f | %d | %lld | %.0f |\n", it.key().c_str(), wall, jobs,
+                    static_cast<long long>(steps), steps / wall);
+    else
+      std::snprintf(b, sizeof b, "| %s | %.0f | %d | – | – |\n", it.key().c_str(), wall, jobs);
     md << b;
     if (it.value().get<double>() > longest) longest = it.value().get<double>(), longest_name = it.key();
   }
