@@ -83,6 +83,23 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     // From the newest complete checkpoint, or from the start when none was written; either way
     // the metrics of iterations past it are dropped (they are redone).
     const std::string latest = run.Latest();
+    // A finished run whose optimiser state a stage's manifest already removed (a job killed
+    // between the manifest and the stage's marker): nothing is left to train, so it is done.
+    if (!latest.empty() && !fs::exists(fs::path(latest) / "trainer.safetensors") &&
+        !fs::exists(fs::path(latest) / "member_0" / "trainer.safetensors")) {
+      const nlohmann::json tj = nlohmann::json::parse(ReadAll(latest + "/trainer.json"), nullptr, false);
+      const TrainConfig& c = trainer.config();
+      const int64_t per = c.StepsPerIteration(), total = (c.env_steps + per - 1) / per;
+      const int64_t it = tj.is_object() ? tj.value("iteration", int64_t{-1}) : -1;
+      if (it < total || o.iterations > 0)
+        throw InputError(run.dir().string() + ": the optimiser state of " + latest +
+                         " was removed, so the run cannot train on from it");
+      DriveResult done;
+      done.iteration = it;
+      done.env_steps = tj.value("env_steps", int64_t{0});
+      done.checkpoint = latest;
+      return done;
+    }
     if (!latest.empty()) trainer.LoadState(latest);
     {
       std::stringstream kept;

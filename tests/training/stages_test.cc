@@ -142,6 +142,30 @@ TEST(Stages, DriveStopsAtAnIterationBoundaryWithACheckpointNeverExtracted) {
   fs::remove_all(d);
 }
 
+TEST(Stages, AFinishedRunWithoutItsOptimiserStateIsDoneNotRetrained) {
+  // A job killed between a stage's manifest (which drops trainer.safetensors) and its marker
+  // runs the stage again: the finished run must come back as done.
+  const fs::path d = TempDir("finished");
+  TrainConfig c = goat::testing::TinyTrainConfig(false, 1);
+  c.env_steps = 2 * c.StepsPerIteration();
+  c.eval_episodes = 0;
+  RunDirectory run = RunDirectory::Create(d / "run", json{{"config", json::parse(TrainConfigJson(c))}});
+  {
+    SelfPlayTrainer t(c, "cramped_room", 3);
+    Drive(run, t, DriveOptions{});
+  }
+  fs::remove(fs::path(run.Latest()) / "trainer.safetensors");
+  SelfPlayTrainer t2(c, "cramped_room", 3);
+  DriveOptions o;
+  o.resume = true;
+  const DriveResult r = Drive(run, t2, o);
+  EXPECT_EQ(r.iteration, 2);
+  EXPECT_EQ(r.checkpoint, run.Latest());
+  o.iterations = 1;  // asked to train on: refused with the reason
+  EXPECT_THROW(Drive(run, t2, o), InputError);
+  fs::remove_all(d);
+}
+
 TEST(Solo, SoloEpisodesJoinTheUpdateAndCountInTheBudget) {
   TrainConfig c = goat::testing::TinyTrainConfig(true, 1);
   c.solo_envs = 2;
