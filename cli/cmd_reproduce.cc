@@ -78,11 +78,13 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
   // A partner that leaves the cooking to its partner is no partner: each cooperator must do its
   // share (training::ShareProblems) before anything is copied.
   std::string refused;
+  std::map<fs::path, std::string> problems;  // run → what it fails ("" when it does its share)
   for (auto it = r["methods"].begin(); it != r["methods"].end(); ++it) {
     if (!Bundled(it.key())) continue;
     for (const json& sd : it.value()["seeds"]) {
       const fs::path run = dir / "coop" / it.key() / ("seed" + std::to_string(sd["seed"].get<int>()));
       const std::string p = training::ShareProblems(json::parse(ReadAll((run / "evaluation.json").string())));
+      problems[run] = p;
       if (!p.empty()) refused += "\n  " + it.key() + " seed " + std::to_string(sd["seed"].get<int>()) + ": " + p;
     }
   }
@@ -111,10 +113,9 @@ void BundleCooperators(const fs::path& dir, const json& r, const ReproduceArgs& 
                           " --out " + a.out;
         if (a.seeds > 0) cmd += " --seeds " + std::to_string(a.seeds);
         if (!a.human_data.empty()) cmd += " --human-data " + a.human_data;
-        const std::string problems =
-            training::ShareProblems(json::parse(ReadAll((run / "evaluation.json").string())));
+        const std::string& fails = problems.at(run);
         const json training = {{"pipeline_command", cmd},
-                               {"does_its_share", problems.empty() ? json(true) : json(problems)},
+                               {"does_its_share", fails.empty() ? json(true) : json(fails)},
                                {"stage", "coop_" + it.key() + "_" + seed},
                                {"checkpoint", latest},
                                {"run", json::parse(ReadAll((run / "run.json").string()))},

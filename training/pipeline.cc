@@ -165,13 +165,16 @@ int MaxSeeds(const PipelinePlan& p) {
 std::vector<std::string> PipelineStages(const PipelinePlan& plan) {
   const Needs n = NeedsOf(plan);
   std::vector<std::string> s;
-  for (int k = 0; k < plan.sp_members; ++k) s.push_back("pop_sp_sp" + std::to_string(1 + k));
-  s.push_back("pop_sp");
-  if (n.mep) s.push_back("pop_mep");
-  if (n.comedi) {
-    for (int k = 0; k < plan.comedi_members; ++k) s.push_back("pop_comedi_comedi" + std::to_string(k + 1));
-    s.push_back("pop_comedi");
-  }
+  // As RunOvercookedPipeline names them: one per unit, then the population (one stage for MEP).
+  auto population = [&](const std::string& method) {
+    const PopulationJob job{PopRequest(plan, method), TrainConfig{}};
+    if (job.units() > 1)
+      for (int k = 0; k < job.units(); ++k) s.push_back("pop_" + method + "_" + job.unit_name(k));
+    s.push_back("pop_" + method);
+  };
+  population("sp");
+  if (n.mep) population("mep");
+  if (n.comedi) population("comedi");
   if (n.vae) s.push_back("vae");
   if (n.bc) s.push_back("bc");
   if (plan.coop_init_steps > 0)
@@ -259,6 +262,15 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
   try {
     // Populations: one stage per unit (an SP seed, a CoMeDi convention, the MEP population), then
     // the population file. A unit keeps its members and its run's curve.
+    // population.json, and the finals' self-play (the quality gate's figure).
+    auto assemble = [&](const fs::path& pdir, const PopulationJob& job) {
+      const Population p = AssemblePopulation(pdir, job);
+      json per = json::object();
+      ThreadPool pool(2);
+      const double finals = FinalsSelfPlay(p, 8, &pool, per);
+      return json{{"members", p.members.size()}, {"pool", p.WithRole("pool").size()},
+                  {"finals_self_play", finals}, {"per_member", per}};
+    };
     auto population = [&](const fs::path& pdir, const std::string& method, const std::string& stage) {
       const std::string rel = pdir.lexically_relative(dir).generic_string();
       const PopulationJob job = OpenPopulation(pdir, PopRequest(plan, method), fs::exists(pdir / "population_run.json"));
@@ -277,25 +289,11 @@ json RunOvercookedPipeline(const fs::path& dir, const PipelinePlan& plan_in, con
           uo.gate = plan.gate;
           uo.gate_steps = plan.gate_steps;
           json rec = TrainPopulationUnit(pdir, job, k, uo);
-          if (job.units() == 1) {
-            const Population p = AssemblePopulation(pdir, job);
-            json per = json::object();
-            ThreadPool pool(2);
-            rec["finals_self_play"] = FinalsSelfPlay(p, 8, &pool, per);
-            rec["per_member"] = per;
-          }
+          if (job.units() == 1) rec.update(assemble(pdir, job));
           return rec;
         });
       }
-      if (job.units() > 1)
-        runner.Run(stage, StageManifest{}, [&] {
-          const Population p = AssemblePopulation(pdir, job);
-          json per = json::object();
-          ThreadPool pool(2);
-          const double finals = FinalsSelfPlay(p, 8, &pool, per);
-          return json{{"members", p.members.size()}, {"pool", p.WithRole("pool").size()},
-                      {"finals_self_play", finals}, {"per_member", per}};
-        });
+      if (job.units() > 1) runner.Run(stage, StageManifest{}, [&] { return assemble(pdir, job); });
     };
     population(sp_dir, "sp", "pop_sp");
     if (need.mep) population(mep_dir, "mep", "pop_mep");

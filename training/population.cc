@@ -185,6 +185,33 @@ T Field(const nlohmann::json& j, const char* key, const fs::path& file, const st
 
 }  // namespace
 
+namespace {
+
+// One member record (population.json's entries, member.json), checked strictly; its folder must
+// hold a checkpoint inside the population directory.
+PopulationMember MemberFromJson(const nlohmann::json& m, const fs::path& dir, const fs::path& file,
+                                const std::string& where) {
+  if (!m.is_object()) Bad(file, where + "not an object");
+  PopulationMember x;
+  x.name = Field<std::string>(m, "name", file, where);
+  x.seed = Field<int64_t>(m, "seed", file, where);
+  x.stage = Field<std::string>(m, "stage", file, where);
+  x.role = Field<std::string>(m, "role", file, where);
+  x.iteration = Field<int64_t>(m, "iteration", file, where);
+  x.env_steps = Field<int64_t>(m, "env_steps", file, where);
+  x.logged_return = Field<double>(m, "logged_return", file, where);
+  x.target = Field<double>(m, "target", file, where);
+  x.agent = Field<std::string>(m, "agent", file, where);
+  if (x.role != "pool" && x.role != "held_out" && x.role != "validation")
+    Bad(file, where + "role must be pool, validation or held_out");
+  if (x.agent.empty() || fs::path(x.agent).is_absolute() || x.agent.find("..") != std::string::npos)
+    Bad(file, where + "agent must be a folder inside the population directory");
+  if (!fs::exists(dir / x.agent / "config.json")) Bad(file, where + "no checkpoint in " + (dir / x.agent).string());
+  return x;
+}
+
+}  // namespace
+
 Population LoadPopulation(const fs::path& dir) {
   const fs::path file = dir / "population.json";
   if (!fs::exists(file)) throw InputError(dir.string() + ": not a population directory (no population.json)");
@@ -200,23 +227,7 @@ Population LoadPopulation(const fs::path& dir) {
   for (size_t i = 0; i < j["members"].size(); ++i) {
     const nlohmann::json& m = j["members"][i];
     const std::string where = "members[" + std::to_string(i) + "]: ";
-    if (!m.is_object()) Bad(file, where + "not an object");
-    PopulationMember x;
-    x.name = Field<std::string>(m, "name", file, where);
-    x.seed = Field<int64_t>(m, "seed", file, where);
-    x.stage = Field<std::string>(m, "stage", file, where);
-    x.role = Field<std::string>(m, "role", file, where);
-    x.iteration = Field<int64_t>(m, "iteration", file, where);
-    x.env_steps = Field<int64_t>(m, "env_steps", file, where);
-    x.logged_return = Field<double>(m, "logged_return", file, where);
-    x.target = Field<double>(m, "target", file, where);
-    x.agent = Field<std::string>(m, "agent", file, where);
-    if (x.role != "pool" && x.role != "held_out" && x.role != "validation")
-      Bad(file, where + "role must be pool, validation or held_out");
-    if (x.agent.empty() || fs::path(x.agent).is_absolute() || x.agent.find("..") != std::string::npos)
-      Bad(file, where + "agent must be a folder inside the population directory");
-    if (!fs::exists(dir / x.agent / "config.json")) Bad(file, where + "no checkpoint in " + (dir / x.agent).string());
-    p.members.push_back(x);
+    p.members.push_back(MemberFromJson(m, dir, file, where));
   }
   return p;
 }
@@ -334,15 +345,15 @@ void ExtendRun(const fs::path& run_dir, int64_t steps) {
   WriteAtomic(rj, j.dump(2) + "\n");
 }
 
-double SelfPlayOf(const std::string& checkpoint_dir, ThreadPool* pool) {
+}  // namespace
+
+double SelfPlayOf(const std::string& checkpoint_dir, int episodes, ThreadPool* pool) {
   std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(checkpoint_dir));
   const overcooked::Layout L = overcooked::Layout::Load(actor->config().layout,
                                                         overcooked::LayoutOptions{actor->config().old_dynamics});
   NetworkPartner np(actor, "self");
-  return EvaluateWith(L, np, {&np}, 8, actor->config().horizon, 7, pool)[0].mean;
+  return EvaluateWith(L, np, {&np}, episodes, actor->config().horizon, 7, pool)[0].mean;
 }
-
-}  // namespace
 
 std::string PopulationJob::unit_name(int k) const {
   if (request.method == "sp") return "sp" + std::to_string(request.seed + static_cast<uint64_t>(k));
@@ -442,7 +453,7 @@ nlohmann::json TrainPopulationUnit(const fs::path& dir, const PopulationJob& job
       SelfPlayTrainer trainer(c, r.layout, seed);
       drive(trainer, info(seed));
       if (o.gate <= 0) break;
-      const double sp = SelfPlayOf(RunDirectory::Open(run_dir).Latest(), &eval_pool);
+      const double sp = SelfPlayOf(RunDirectory::Open(run_dir).Latest(), 8, &eval_pool);
       record["gate"] = {{"gate", o.gate}, {"self_play", sp}, {"env_steps", budget()}};
       std::snprintf(buf, sizeof buf, "%s: self-play %.1f at %lld steps (gate %.0f)\n", name.c_str(), sp,
                     static_cast<long long>(budget()), o.gate);
@@ -484,7 +495,7 @@ nlohmann::json TrainPopulationUnit(const fs::path& dir, const PopulationJob& job
       nlohmann::json per = nlohmann::json::object();
       const std::string latest = RunDirectory::Open(run_dir).Latest();
       for (int m = 0; m < r.members; ++m) {
-        const double v = SelfPlayOf(latest + "/member_" + std::to_string(m), &eval_pool);
+        const double v = SelfPlayOf(latest + "/member_" + std::to_string(m), 8, &eval_pool);
         per["mep" + std::to_string(m + 1)] = v;
         sum += v;
       }
@@ -570,17 +581,7 @@ Population AssemblePopulation(const fs::path& dir, const PopulationJob& job) {
       const nlohmann::json j = nlohmann::json::parse(ReadAll(f.string()), nullptr, false);
       if (j.is_discarded() || !j.is_object())
         throw InputError(f.string() + ": missing or not a member record (train the population first)");
-      PopulationMember m;
-      m.name = j.at("name").get<std::string>();
-      m.seed = j.at("seed").get<int64_t>();
-      m.stage = j.at("stage").get<std::string>();
-      m.role = j.at("role").get<std::string>();
-      m.iteration = j.at("iteration").get<int64_t>();
-      m.env_steps = j.at("env_steps").get<int64_t>();
-      m.logged_return = j.at("logged_return").get<double>();
-      m.target = j.at("target").get<double>();
-      m.agent = j.at("agent").get<std::string>();
-      pop.members.push_back(m);
+      pop.members.push_back(MemberFromJson(j, dir, f, ""));
     }
   SavePopulation(pop);
   return LoadPopulation(dir);
@@ -601,10 +602,7 @@ double FinalsSelfPlay(const Population& p, int episodes, ThreadPool* pool, nlohm
   int n = 0;
   for (const PopulationMember& m : p.members) {
     if (m.stage != "final") continue;
-    std::shared_ptr<agents::ActorNetwork> actor(agents::LoadCheckpoint(p.AgentDir(m)));
-    const overcooked::Layout L = overcooked::Layout::Load(p.layout, overcooked::LayoutOptions{actor->config().old_dynamics});
-    NetworkPartner np(actor, m.name);
-    const double r = EvaluateWith(L, np, {&np}, episodes, actor->config().horizon, 7, pool)[0].mean;
+    const double r = SelfPlayOf(p.AgentDir(m), episodes, pool);
     per[m.name] = r;
     sum += r;
     ++n;

@@ -193,6 +193,8 @@ Population AssemblePopulation(const std::filesystem::path& dir, const Population
 Population TrainPopulation(const std::filesystem::path& dir, const PopulationRequest& request, bool resume,
                            const std::function<void(const std::string&)>& log, bool tty);
 
+// A checkpoint's self-play return (both seats, `episodes` per seat, evaluation seed 7).
+double SelfPlayOf(const std::string& checkpoint_dir, int episodes, ThreadPool* pool);
 // Mean self-play return of a population's final members (both seats, `episodes` per seat); each
 // member's in `per`.
 double FinalsSelfPlay(const Population& p, int episodes, ThreadPool* pool, nlohmann::json& per);

@@ -79,6 +79,9 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     if (o.log) o.log(line);
   };
   char buf[512];
+  const TrainConfig& cfg = trainer.config();
+  const int64_t per_iter = cfg.StepsPerIteration();
+  const int64_t total_iters = (cfg.env_steps + per_iter - 1) / per_iter;
   if (o.resume) {
     // From the newest complete checkpoint, or from the start when none was written; either way
     // the metrics of iterations past it are dropped (they are redone).
@@ -88,10 +91,8 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
     if (!latest.empty() && !fs::exists(fs::path(latest) / "trainer.safetensors") &&
         !fs::exists(fs::path(latest) / "member_0" / "trainer.safetensors")) {
       const nlohmann::json tj = nlohmann::json::parse(ReadAll(latest + "/trainer.json"), nullptr, false);
-      const TrainConfig& c = trainer.config();
-      const int64_t per = c.StepsPerIteration(), total = (c.env_steps + per - 1) / per;
       const int64_t it = tj.is_object() ? tj.value("iteration", int64_t{-1}) : -1;
-      if (it < total || o.iterations > 0)
+      if (it < total_iters || o.iterations > 0)
         throw InputError(run.dir().string() + ": the optimiser state of " + latest +
                          " was removed, so the run cannot train on from it");
       DriveResult done;
@@ -115,9 +116,6 @@ DriveResult Drive(RunDirectory& run, Trainer& trainer, const DriveOptions& o) {
       log(buf);
     }
   }
-  const TrainConfig& cfg = trainer.config();
-  const int64_t per_iter = cfg.StepsPerIteration();
-  const int64_t total_iters = (cfg.env_steps + per_iter - 1) / per_iter;
   const int64_t stop = o.iterations > 0 ? std::min(total_iters, trainer.iteration() + o.iterations) : total_iters;
   std::ofstream metrics(metrics_path, std::ios::app);
   ThreadPool eval_pool(std::max(1, cfg.threads));
