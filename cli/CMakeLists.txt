@@ -34,7 +34,7 @@ goat_add_executable(goat_cli
     bench_common.cc
     draw.cc
     files.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_cli_dds goat_training CLI11::CLI11 ${CMAKE_DL_LIBS})
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_cli_dds goat_training goat_cmg goat_crg CLI11::CLI11 ${CMAKE_DL_LIBS})
 target_compile_definitions(goat_cli PRIVATE GOAT_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -66,9 +66,13 @@ add_test(NAME cli_serve_crash_safety
 set_tests_properties(cli_serve_crash_safety PROPERTIES TIMEOUT 300 LABELS "unit;cli;net")
 
 goat_add_test(training_unit_tests
-  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/cmg_test.cc training/human_data_test.cc training/population_test.cc training/comedi_test.cc training/vae_test.cc training/latent_test.cc training/cmg_methods_test.cc training/crg_methods_test.cc training/shards_test.cc training/stages_test.cc
+  SOURCES training/ppo_test.cc training/self_play_test.cc training/digest_test.cc training/platform_test.cc training/human_data_test.cc training/population_test.cc training/comedi_test.cc training/vae_test.cc training/latent_test.cc training/shards_test.cc training/stages_test.cc
           support/data.cc
   DEPS goat_training nlohmann_json::nlohmann_json ZLIB::ZLIB
+  LABELS unit)
+goat_add_test(small_games_unit_tests
+  SOURCES training/cmg_methods_test.cc training/crg_methods_test.cc
+  DEPS goat_cmg goat_crg
   LABELS unit)
 if(GOAT_SANITIZE)
   set(GOAT_BUILD_FLAVOUR sanitize)

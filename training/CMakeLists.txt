@@ -21,10 +21,11 @@ goat_add_library(goat_training
     cooperator.cc
     pipeline.cc
     report.cc
-    cmg_methods.cc
-    crg_methods.cc
-    cmg.cc
     human_data.cc
     bc.cc
   DEPS goat_agents nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_compile_definitions(goat_training PRIVATE GOAT_PRESET_DIR="${CMAKE_CURRENT_SOURCE_DIR}/presets")
+
+# The small games' methods, each its own library on top of the platform.
+add_subdirectory(cmg)
+add_subdirectory(crg)

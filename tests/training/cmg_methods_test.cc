@@ -8,7 +8,7 @@
 #include <set>
 
 #include "game/check.h"
-#include "training/cmg_methods.h"
+#include "training/cmg/methods.h"
 
 namespace goat::training {
 namespace {
@@ -100,6 +100,31 @@ TEST(CmgPool, EachObjectiveDoesWhatItIsFor) {
   EXPECT_EQ(co.mid.size(), 8u);
   o.method = "lipo";
   EXPECT_THROW(TrainCmgPool(Game(), o), InputError);
+}
+
+// Self-play alone (what the removed tabular trainer was for): on games with one best block every
+// member reaches it, and a seed gives the same pool every time.
+TEST(CmgPool, SelfPlayReachesTheOptimumAndIsDeterministicBySeed) {
+  for (const char* name : {"cmg_s", "diagonal"}) {
+    const cmg::MatrixGame g = cmg::MatrixGame::Named(name);
+    double best = 0;
+    for (int i = 0; i < g.num_actions(); ++i)
+      for (int j = 0; j < g.num_actions(); ++j) best = std::max(best, g.Payoff(i, j));
+    CmgPoolOptions o;
+    o.members = 4;
+    o.steps = 300;
+    o.seed = 2;
+    const CmgPool pool = TrainCmgPool(g, o);
+    for (size_t i = 0; i < pool.end.size(); ++i) {
+      const Dist r = pool.end[i].Row(), c = pool.end[i].Col();
+      EXPECT_GE(g.Expected(r.data(), c.data()), 0.99 * best) << name << " member " << i;
+    }
+    const CmgPool again = TrainCmgPool(g, o);
+    for (size_t i = 0; i < pool.end.size(); ++i) {
+      EXPECT_EQ(pool.end[i].row, again.end[i].row);
+      EXPECT_EQ(pool.end[i].col, again.end[i].col);
+    }
+  }
 }
 
 TEST(CmgVae, ReconstructsItsDataAndGammaImproves) {

@@ -11,7 +11,8 @@
 
 #include "agents/nn/heads.h"
 #include "game/check.h"
-#include "training/crg_methods.h"
+#include "training/crg/reproduce.h"
+#include "training/crg/vae.h"
 
 namespace goat::training {
 namespace {

@@ -1,4 +1,4 @@
-#include "training/cmg_methods.h"
+#include "training/cmg/methods.h"
 
 #include <algorithm>
 #include <cmath>
