@@ -23,6 +23,11 @@ find_package(Boost 1.74 REQUIRED)
 goat_add_library(goat_server_net
   SOURCES
     net/server.cc
+    net/listener.cc
+    net/http_session.cc
+    net/ws_connection.cc
+    net/text_frame_stream.cc
+    net/http_util.cc
     net/client.cc
     net/bot.cc
     net/load.cc
@@ -32,6 +37,9 @@ target_compile_definitions(goat_server_net PRIVATE
   BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
 # GCC 12 reports false null dereferences inside Asio's inlined scheduler code.
 target_compile_options(goat_server_net PRIVATE -Wno-null-dereference)
+# One precompiled Asio + Beast header for all of them (the server is split along Beast's examples:
+# listener, HTTP session, WebSocket connection, text-frame stream, host).
+target_precompile_headers(goat_server_net PRIVATE <utility> <boost/asio.hpp> <boost/beast.hpp>)
 
 # server/render: replays to PNG/MP4 with OpenCV, the browser's sprites and frame rules.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
