@@ -57,6 +57,7 @@ goat_add_library(goat_server_study
   SOURCES
     study/config.cc
     study/assignment.cc
+    study/records.cc
     study/service.cc
     study/analysis.cc
   DEPS goat_server_core goat_server_store goat_agents nlohmann_json::nlohmann_json)

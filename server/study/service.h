@@ -6,6 +6,7 @@
 // the study database. server/core and server/net know nothing of this.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -19,6 +20,7 @@
 #include "server/core/lobby.h"
 #include "server/store/store.h"
 #include "server/study/config.h"
+#include "server/study/records.h"
 
 namespace goat::server::study {
 
@@ -53,7 +55,7 @@ class StudyService {
   HttpResponse Completion(const HttpRequest& req);
 
  private:
-  struct Row;  // a participant as stored
+  using Row = records::Participant;
   struct LiveRound {
     std::string game_id, key, trial_id;
     std::weak_ptr<LiveGame> live;
@@ -64,12 +66,15 @@ class StudyService {
   nlohmann::json StageJson(const Row& p, const StudyConfig& c);
   // The stage after `stage` (round k → post_round k / round k+1 / final / done).
   static std::pair<std::string, int> Next(const StudyConfig& c, const std::string& stage, int round);
-  // In the writer's transaction: moves the participant to (stage, round) and logs the change.
-  // In the writer's transaction: the participant is still where `p` was read (status, stage,
-  // round, attempt, quiz attempts); false when a parallel request moved them on.
-  static bool StillAt(store::Db& db, const Row& p);
-  static void SetStage(store::Db& db, const std::string& participant, const std::string& stage, int round,
-                       int attempt);
+  // The opening every participant handler shares: the participant of the request's cookie (for
+  // a state-changing request also its CSRF token and Origin) and their study; with `running`, a
+  // study no longer served answers 410. Then `handle` with both (the study null if not served).
+  HttpResponse AsParticipant(const HttpRequest& req, bool state_changing, bool running,
+                             const std::function<HttpResponse(Row*, const StudyConfig*)>& handle);
+  // In the writer's transaction, `write` only while the participant is still where `p` was read
+  // (status, stage, round, attempt, quiz attempts); false, with nothing written, when a parallel
+  // request moved them on.
+  bool WriteIfStillAt(const Row& p, const std::function<void(store::Db&)>& write);
   // In the writer's transaction: the participant moves on from (stage, round): the next stage,
   // the plan on entering the main rounds, the completion at the end.
   void Advance(store::Db& db, const StudyConfig& c, const std::string& participant, const std::string& stage, int round);
