@@ -30,6 +30,7 @@ endif()
 # Components, in dependency order (see docs/DESIGN.md).
 add_subdirectory(game)
 add_subdirectory(agents)
+add_subdirectory(dds)
 add_subdirectory(plot)
 add_subdirectory(training)
 add_subdirectory(server)

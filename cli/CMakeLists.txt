@@ -1,8 +1,7 @@
-# The CLI's joints between Cyclone DDS and the server (remote agents) and the trainer (remote
-# rollouts), a library for the tests.
+# The CLI's joint between Cyclone DDS and the server (remote agents), a library for the tests.
 goat_add_library(goat_cli_dds
-  SOURCES dds_wiring.cc dds_rollouts.cc
-  DEPS goat_server_core goat_server_dds goat_training)
+  SOURCES dds_wiring.cc
+  DEPS goat_server_core goat_dds)
 
 # The single `goat` binary.
 goat_add_executable(goat_cli
@@ -34,7 +33,7 @@ goat_add_executable(goat_cli
     bench_common.cc
     draw.cc
     files.cc
-  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_cli_dds goat_training goat_cmg goat_crg CLI11::CLI11 ${CMAKE_DL_LIBS})
+  DEPS goat_game goat_agents goat_server_core goat_server_net goat_server_study goat_server_store goat_study_client goat_cli_dds goat_training goat_training_remote goat_cmg goat_crg CLI11::CLI11 ${CMAKE_DL_LIBS})
 target_compile_definitions(goat_cli PRIVATE GOAT_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
                                              GOAT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 set_target_properties(goat_cli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

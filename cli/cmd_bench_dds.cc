@@ -14,7 +14,7 @@
 #include <spawn.h>
 #include <thread>
 
-#include "cli/dds_rollouts.h"
+#include "training/remote/collector.h"
 #include "training/config.h"
 #include "training/trainer.h"
 
@@ -23,7 +23,7 @@
 #include "game/check.h"
 #include "game/overcooked.h"
 #include "game/state_json.h"
-#include "server/dds/dds.h"
+#include "dds/agents.h"
 
 extern char** environ;
 
@@ -132,9 +132,9 @@ nlohmann::json BenchRollouts(const DdsBenchArgs& a, int domain) {
   }, version);
   // On workers.
   dds::Domain d(domain);
-  DdsCollectorOptions co;
+  training::remote::DdsCollectorOptions co;
   co.wait_s = 20;
-  DdsCollector collector(d, co);
+  training::remote::DdsCollector collector(d, co);
   const pid_t w1 = SpawnWorker(domain, "bench-w1");
   auto remote = [&](training::CollectJob& job) {
     std::vector<training::ShardOutput> out = collector.Collect(job);
@@ -147,7 +147,7 @@ nlohmann::json BenchRollouts(const DdsBenchArgs& a, int domain) {
     one = TimeRollouts(b, a.shards, a.reps, remote, version);
     w2 = SpawnWorker(domain, "bench-w2");
     const auto until = Clock::now() + std::chrono::seconds(20);
-    dds::RolloutClient probe(d, "bench-probe");
+    training::remote::RolloutClient probe(d, "bench-probe");
     while (probe.Workers().size() < 2 && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(20));
     two = TimeRollouts(b, a.shards, a.reps, remote, version);
   } catch (const std::exception& e) {

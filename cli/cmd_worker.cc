@@ -1,6 +1,7 @@
 // goat worker: joins a Cyclone DDS domain, advertises the agents it runs, and serves the
 // server's agent requests for them — and, with --rollouts, executes trainers' rollout work orders —
 // until SIGINT/SIGTERM.
+#include <chrono>
 #include <csignal>
 #include <cstdio>
 #include <fstream>
@@ -10,9 +11,8 @@
 #include "cli/commands.h"
 #include "game/check.h"
 #include "server/core/limits.h"
-#include "cli/dds_rollouts.h"
-#include "server/dds/dds.h"
-#include "server/dds/rollout.h"
+#include "dds/agents.h"
+#include "training/remote/worker.h"
 
 namespace goat::cli {
 
@@ -64,20 +64,23 @@ Runner RegisterWorker(CLI::App& app) {
     dds::Domain domain(a->domain, ReadConfig(a->config));
     const std::string name = a->name.empty() ? "worker-" + server::RandomHex128().substr(0, 8) : a->name;
     dds::AgentWorker worker(domain, name, a->agents);
-    std::unique_ptr<dds::RolloutServer> rollouts;
+    std::unique_ptr<training::remote::RolloutServer> rollouts;
     if (a->rollouts) {
-      dds::RolloutHandler handler = MakeRolloutHandler(a->threads);
+      training::remote::RolloutHandler handler = training::remote::MakeRolloutHandler(a->threads);
       if (a->verbose)
-        handler = [handler](const dds::OrderMsg& o, const dds::WeightsLookup& w) {
+        handler = [handler](const training::remote::WorkOrder& w, const training::remote::WeightsLookup& weights) {
+          const training::remote::OrderAddress& o = w.address;
           std::fprintf(stderr, "order %s shard %d job %llu (policy version %llu) attempt %d: start\n", o.run.c_str(), o.shard,
                        static_cast<unsigned long long>(o.job), static_cast<unsigned long long>(o.policy_version), o.attempt);
-          dds::ResultMsg r = handler(o, w);
+          const auto t0 = std::chrono::steady_clock::now();
+          training::remote::WorkDone done = handler(w, weights);
           std::fprintf(stderr, "order %s shard %d job %llu (policy version %llu) attempt %d: done in %.3f s\n", o.run.c_str(), o.shard,
-                       static_cast<unsigned long long>(o.job), static_cast<unsigned long long>(o.policy_version), o.attempt, r.compute_s);
-          return r;
+                       static_cast<unsigned long long>(o.job), static_cast<unsigned long long>(o.policy_version), o.attempt,
+                       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+          return done;
         };
-      rollouts = std::make_unique<dds::RolloutServer>(domain, name, std::move(handler));
-      dds::RolloutServer* r = rollouts.get();
+      rollouts = std::make_unique<training::remote::RolloutServer>(domain, name, std::move(handler));
+      training::remote::RolloutServer* r = rollouts.get();
       worker.set_rollouts(a->threads, [r] { return r->orders_done(); });
     }
     g_worker = &worker;

@@ -1,13 +1,13 @@
-// Where the CLI joins Cyclone DDS (server/dds) to the server (server/core): a SeatAgent that asks
+// Where the CLI joins Cyclone DDS (dds/) to the server (server/core): a SeatAgent that asks
 // a remote worker for every action, and the agent factory that makes one for `dds:<name>` and an
-// embedded agent for every other name. server/core and server/dds know nothing of each other.
+// embedded agent for every other name. server/core and dds/ know nothing of each other.
 #pragma once
 
 #include <memory>
 #include <string>
 
 #include "server/core/lobby.h"
-#include "server/dds/dds.h"
+#include "dds/agents.h"
 
 namespace goat::cli {
 

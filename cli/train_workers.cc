@@ -61,17 +61,17 @@ Workers StartWorkers(const WorkerArgs& a, const std::function<void(const std::st
   const int n = ParseWorkers(a.workers);
   if (n == 0) return w;
   w.domain = std::make_unique<dds::Domain>(a.dds_domain, ReadDdsConfig(a.dds_config));
-  DdsCollectorOptions co;
+  training::remote::DdsCollectorOptions co;
   co.workers = n;
   co.wait_s = a.workers_wait;
   co.log = log;
-  w.collector = std::make_unique<DdsCollector>(*w.domain, co);
+  w.collector = std::make_unique<training::remote::DdsCollector>(*w.domain, co);
   return w;
 }
 
 nlohmann::json Workers::Stats() const {
   if (!collector) return nullptr;
-  const DdsCollectorStats& cs = collector->stats();
+  const training::remote::DdsCollectorStats& cs = collector->stats();
   nlohmann::json by = nlohmann::json::object();
   for (const auto& [name, n] : cs.shards_by_worker) by[name] = n;
   return {{"orders", cs.orders},      {"reissued", cs.reissued},  {"results", cs.results},

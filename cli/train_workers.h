@@ -7,7 +7,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "cli/dds_rollouts.h"
+#include "dds/domain.h"
+#include "training/remote/collector.h"
 #include "training/config.h"
 
 namespace CLI {
@@ -34,7 +35,7 @@ void CheckShards(const training::TrainConfig& cfg, const WorkerArgs& a, const st
 
 struct Workers {
   std::unique_ptr<dds::Domain> domain;
-  std::unique_ptr<DdsCollector> collector;  // null without --workers
+  std::unique_ptr<training::remote::DdsCollector> collector;  // null without --workers
   nlohmann::json Stats() const;             // null without --workers
 };
 Workers StartWorkers(const WorkerArgs& a, const std::function<void(const std::string&)>& log);

@@ -126,7 +126,7 @@ set_tests_properties(e2e_browser_study PROPERTIES TIMEOUT 300 LABELS "e2e" RUN_S
 # running at once (and so from meeting on one domain).
 goat_add_test(dds_tests
   SOURCES dds/dds_test.cc dds/dds_rollout_test.cc
-  DEPS goat_cli_dds goat_server_dds goat_server_core goat_training
+  DEPS goat_cli_dds goat_dds goat_server_core goat_training goat_training_remote
   LABELS "unit;net"
   RESOURCE_LOCK dds)
 target_link_libraries(dds_tests PRIVATE goat_dds_gen)

@@ -29,3 +29,5 @@ target_compile_definitions(goat_training PRIVATE GOAT_PRESET_DIR="${CMAKE_CURREN
 # The small games' methods, each its own library on top of the platform.
 add_subdirectory(cmg)
 add_subdirectory(crg)
+# Rollouts on DDS workers, on top of the platform and dds/.
+add_subdirectory(remote)

@@ -1,5 +1,7 @@
 #include "training/buffer.h"
 
+#include <type_traits>
+
 #include "game/check.h"
 #include "game/encodings.h"
 
@@ -12,70 +14,60 @@ void TrajectoryBuffer::Allocate(int steps, int columns, int width, int height, i
   T = steps;
   N = columns;
   chunk_length = chunk;
-  const size_t n = samples();
   obs.Resize({T * N, width, height, static_cast<int>(overcooked::kLosslessChannels)});
   critic_obs.Resize({T * N, width, height, critic_channels});
-  actions.assign(n, 4);
-  log_probs.assign(n, 0);
-  values.assign(n + static_cast<size_t>(N), 0);
-  rewards.assign(n, 0);
-  next_mask.assign(n, 1);
-  start_mask.assign(n, 1);
-  h_actor.assign(recurrent ? chunks() : 0, nn::Tensor());
-  h_critic.assign(recurrent ? chunks() : 0, nn::Tensor());
+  ForEachSampleArray([&](const char*, auto member, Rows rows, double fill) {
+    auto& v = this->*member;
+    using E = typename std::decay_t<decltype(v)>::value_type;
+    v.assign(static_cast<size_t>(RowsOf(rows)) * N, static_cast<E>(fill));
+  });
+  ForEachHidden([&](const char*, auto member) { (this->*member).assign(recurrent ? chunks() : 0, nn::Tensor()); });
   advantages.clear();
   returns.clear();
 }
 
 TrajectoryBuffer TrajectoryBuffer::SelectColumns(const std::vector<int>& cols) const {
   GOAT_CHECK(!cols.empty(), "TrajectoryBuffer::SelectColumns: no columns");
+  for (int c : cols) GOAT_CHECK(c >= 0 && c < N, "TrajectoryBuffer::SelectColumns: no such column");
   TrajectoryBuffer b;
   b.T = T;
   b.N = static_cast<int>(cols.size());
   b.chunk_length = chunk_length;
-  const auto& os = obs.shape();
-  const auto& cs = critic_obs.shape();
-  b.obs.Resize({T * b.N, os[1], os[2], os[3]});
-  b.critic_obs.Resize({T * b.N, cs[1], cs[2], cs[3]});
-  const size_t ob = static_cast<size_t>(os[1]) * os[2] * os[3], cb = static_cast<size_t>(cs[1]) * cs[2] * cs[3];
-  const size_t n = b.samples();
-  b.actions.resize(n);
-  b.log_probs.resize(n);
-  b.rewards.resize(n);
-  b.next_mask.resize(n);
-  b.start_mask.resize(n);
-  b.values.assign(n + static_cast<size_t>(b.N), 0);
-  for (int c : cols) {
-    GOAT_CHECK(c >= 0 && c < N, "TrajectoryBuffer::SelectColumns: no such column");
-    b.env.push_back(env[c]);
-    b.seat.push_back(seat[c]);
-    b.partner.push_back(partner[c]);
-  }
-  for (int t = 0; t <= T; ++t)
-    for (int k = 0; k < b.N; ++k) {
-      const size_t from = static_cast<size_t>(t) * N + cols[k], to = static_cast<size_t>(t) * b.N + k;
-      b.values[to] = values[from];
-      if (t == T) continue;
-      b.actions[to] = actions[from];
-      b.log_probs[to] = log_probs[from];
-      b.rewards[to] = rewards[from];
-      b.next_mask[to] = next_mask[from];
-      b.start_mask[to] = start_mask[from];
-      std::copy(obs.data() + from * ob, obs.data() + (from + 1) * ob, b.obs.data() + to * ob);
-      std::copy(critic_obs.data() + from * cb, critic_obs.data() + (from + 1) * cb, b.critic_obs.data() + to * cb);
-    }
-  for (const auto* hs : {&h_actor, &h_critic}) {
-    auto& out = hs == &h_actor ? b.h_actor : b.h_critic;
-    for (const nn::Tensor& h : *hs) {
+  const int bn = b.N;
+  ForEachColumnArray([&](const char*, auto member) {
+    for (int c : cols) (b.*member).push_back((this->*member)[c]);
+  });
+  ForEachSampleArray([&](const char*, auto member, Rows rows, double) {
+    const auto& from = this->*member;
+    auto& to = b.*member;
+    const int R = RowsOf(rows);
+    to.resize(static_cast<size_t>(R) * bn);
+    for (int t = 0; t < R; ++t)
+      for (int k = 0; k < bn; ++k) to[static_cast<size_t>(t) * bn + k] = from[static_cast<size_t>(t) * N + cols[k]];
+  });
+  ForEachPlanes([&](const char*, auto member) {
+    const nn::Tensor& from = this->*member;
+    nn::Tensor& to = b.*member;
+    const auto& s = from.shape();
+    to.Resize({T * bn, s[1], s[2], s[3]});
+    const size_t cell = static_cast<size_t>(s[1]) * s[2] * s[3];
+    for (int t = 0; t < T; ++t)
+      for (int k = 0; k < bn; ++k) {
+        const size_t f = static_cast<size_t>(t) * N + cols[k], d = static_cast<size_t>(t) * bn + k;
+        std::copy(from.data() + f * cell, from.data() + (f + 1) * cell, to.data() + d * cell);
+      }
+  });
+  ForEachHidden([&](const char*, auto member) {
+    for (const nn::Tensor& h : this->*member) {
       nn::Tensor sel;
       const int hidden = h.shape()[1];
-      sel.Resize({b.N, hidden});
-      for (int k = 0; k < b.N; ++k)
+      sel.Resize({bn, hidden});
+      for (int k = 0; k < bn; ++k)
         std::copy(h.data() + static_cast<size_t>(cols[k]) * hidden, h.data() + static_cast<size_t>(cols[k] + 1) * hidden,
                   sel.data() + static_cast<size_t>(k) * hidden);
-      out.push_back(std::move(sel));
+      (b.*member).push_back(std::move(sel));
     }
-  }
+  });
   return b;
 }
 

@@ -30,6 +30,42 @@ struct TrajectoryBuffer {
   // Filled by Mappo::ComputeAdvantages.
   std::vector<float> advantages, returns;  // [T·N]
 
+  // The buffer's description, each field listed once as a member pointer (allocation, column
+  // selection, shard merging and the DDS packing and checks loop over it):
+  //   per-sample arrays: f(name, member, rows, fill), rows T (kSteps) or T + 1 (kStepsPlusOne)
+  //     per column, time-major; fill the value Allocate gives them;
+  //   per-column arrays: f(name, member);
+  //   observation planes: f(name, member), [T·N, W, H, channels];
+  //   recurrent states: f(name, member), per chunk a tensor [N, hidden].
+  enum class Rows { kSteps, kStepsPlusOne };
+  template <class F>
+  static void ForEachSampleArray(F&& f) {
+    f("actions", &TrajectoryBuffer::actions, Rows::kSteps, 4);
+    f("log_probs", &TrajectoryBuffer::log_probs, Rows::kSteps, 0);
+    f("values", &TrajectoryBuffer::values, Rows::kStepsPlusOne, 0);
+    f("rewards", &TrajectoryBuffer::rewards, Rows::kSteps, 0);
+    f("next_mask", &TrajectoryBuffer::next_mask, Rows::kSteps, 1);
+    f("start_mask", &TrajectoryBuffer::start_mask, Rows::kSteps, 1);
+  }
+  template <class F>
+  static void ForEachColumnArray(F&& f) {
+    f("env", &TrajectoryBuffer::env);
+    f("seat", &TrajectoryBuffer::seat);
+    f("partner", &TrajectoryBuffer::partner);
+  }
+  template <class F>
+  static void ForEachPlanes(F&& f) {
+    f("obs", &TrajectoryBuffer::obs);
+    f("critic_obs", &TrajectoryBuffer::critic_obs);
+  }
+  template <class F>
+  static void ForEachHidden(F&& f) {
+    f("h_actor", &TrajectoryBuffer::h_actor);
+    f("h_critic", &TrajectoryBuffer::h_critic);
+  }
+  // The rows of a per-sample array.
+  int RowsOf(Rows r) const { return r == Rows::kSteps ? T : T + 1; }
+
   int chunks() const { return T / chunk_length; }
   size_t samples() const { return static_cast<size_t>(T) * N; }
   // Sizes every array for T steps of N columns (contents unspecified but masks 1, values 0).

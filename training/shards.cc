@@ -1,6 +1,7 @@
 #include "training/shards.h"
 
 #include <algorithm>
+#include <string_view>
 
 #include "game/check.h"
 
@@ -71,39 +72,39 @@ RolloutResult MergeShards(std::vector<ShardOutput>& outputs, const std::vector<S
   if (!buffer || N == 0) return r;
   const int W = first->obs.dim(1), H = first->obs.dim(2), C = first->critic_obs.dim(3);
   buffer->Allocate(T, N, W, H, C, first->chunk_length, !first->h_actor.empty());
-  buffer->env.clear();
-  buffer->seat.clear();
-  buffer->partner.clear();
+  using B = TrajectoryBuffer;
+  B::ForEachColumnArray([&](const char*, auto member) { (buffer->*member).clear(); });
   const size_t ob = static_cast<size_t>(first->obs.size() / (static_cast<int64_t>(T) * first->N));
   const size_t cb = static_cast<size_t>(first->critic_obs.size() / (static_cast<int64_t>(T) * first->N));
   int col = 0;
   for (size_t k = 0; k < outputs.size(); ++k) {
-    const TrajectoryBuffer& b = outputs[k].buffer;
+    const B& b = outputs[k].buffer;
     if (b.N == 0) continue;
-    for (int n = 0; n < b.N; ++n) {
-      buffer->env.push_back(b.env[n] + orders[k].begin);
-      buffer->seat.push_back(b.seat[n]);
-      buffer->partner.push_back(b.partner[n]);
-    }
-    for (int t = 0; t <= T; ++t) {
-      const size_t from = static_cast<size_t>(t) * b.N, to = static_cast<size_t>(t) * N + col;
-      std::copy_n(b.values.begin() + from, b.N, buffer->values.begin() + to);
-      if (t == T) continue;
-      std::copy_n(b.actions.begin() + from, b.N, buffer->actions.begin() + to);
-      std::copy_n(b.log_probs.begin() + from, b.N, buffer->log_probs.begin() + to);
-      std::copy_n(b.rewards.begin() + from, b.N, buffer->rewards.begin() + to);
-      std::copy_n(b.next_mask.begin() + from, b.N, buffer->next_mask.begin() + to);
-      std::copy_n(b.start_mask.begin() + from, b.N, buffer->start_mask.begin() + to);
-      std::copy_n(b.obs.data() + from * ob, b.N * ob, buffer->obs.data() + to * ob);
-      std::copy_n(b.critic_obs.data() + from * cb, b.N * cb, buffer->critic_obs.data() + to * cb);
-    }
-    for (size_t c = 0; c < b.h_actor.size(); ++c) {
-      for (auto [src, dst] : {std::pair{&b.h_actor[c], &buffer->h_actor[c]}, std::pair{&b.h_critic[c], &buffer->h_critic[c]}}) {
-        const int hidden = src->dim(1);
-        if (dst->size() == 0) dst->Resize({N, hidden});
-        std::copy_n(src->data(), static_cast<size_t>(b.N) * hidden, dst->data() + static_cast<size_t>(col) * hidden);
+    // Environment indices become the whole rollout's; seats and partners stay.
+    B::ForEachColumnArray([&](const char* name, auto member) {
+      const int shift = std::string_view(name) == "env" ? orders[k].begin : 0;
+      for (int n = 0; n < b.N; ++n) (buffer->*member).push_back((b.*member)[n] + shift);
+    });
+    B::ForEachSampleArray([&](const char*, auto member, B::Rows rows, double) {
+      for (int t = 0; t < b.RowsOf(rows); ++t)
+        std::copy_n((b.*member).begin() + static_cast<size_t>(t) * b.N, b.N,
+                    (buffer->*member).begin() + static_cast<size_t>(t) * N + col);
+    });
+    B::ForEachPlanes([&](const char*, auto member) {
+      const size_t cell = member == &B::obs ? ob : cb;
+      for (int t = 0; t < T; ++t)
+        std::copy_n((b.*member).data() + static_cast<size_t>(t) * b.N * cell, b.N * cell,
+                    (buffer->*member).data() + (static_cast<size_t>(t) * N + col) * cell);
+    });
+    B::ForEachHidden([&](const char*, auto member) {
+      for (size_t c = 0; c < (b.*member).size(); ++c) {
+        const nn::Tensor& src = (b.*member)[c];
+        nn::Tensor& dst = (buffer->*member)[c];
+        const int hidden = src.dim(1);
+        if (dst.size() == 0) dst.Resize({N, hidden});
+        std::copy_n(src.data(), static_cast<size_t>(b.N) * hidden, dst.data() + static_cast<size_t>(col) * hidden);
       }
-    }
+    });
     col += b.N;
   }
   return r;

@@ -13,17 +13,17 @@
 #include <mutex>
 #include <thread>
 
-#include "cli/dds_rollouts.h"
 #include "game/check.h"
 #include "goat_dds.h"
-#include "server/dds/dds.h"
-#include "server/dds/rollout.h"
+#include "dds/agents.h"
+#include "training/remote/collector.h"
+#include "training/remote/worker.h"
 #include "game/overcooked.h"
 #include "training/config.h"
 #include "training/latent.h"
 #include "training/self_play.h"
 
-namespace goat::cli {
+namespace goat::training::remote {
 namespace {
 
 using namespace std::chrono_literals;
@@ -42,10 +42,10 @@ bool WaitFor(const std::function<bool()>& f, std::chrono::milliseconds limit = 1
 
 // A rollout worker in this process: heartbeats (an AgentWorker with no agents) and a RolloutServer.
 struct Worker {
-  Worker(dds::Domain& d, const std::string& name, dds::RolloutHandler handler = MakeRolloutHandler(1))
+  Worker(dds::Domain& d, const std::string& name, RolloutHandler handler = MakeRolloutHandler(1))
       : agent(std::make_unique<dds::AgentWorker>(d, name, std::vector<std::string>{})),
-        rollouts(std::make_unique<dds::RolloutServer>(d, name, std::move(handler))) {
-    dds::RolloutServer* r = rollouts.get();
+        rollouts(std::make_unique<RolloutServer>(d, name, std::move(handler))) {
+    RolloutServer* r = rollouts.get();
     agent->set_rollouts(1, [r] { return r->orders_done(); });
     thread = std::thread([this] { agent->Run(); });
   }
@@ -61,7 +61,7 @@ struct Worker {
     thread.join();
   }
   std::unique_ptr<dds::AgentWorker> agent;
-  std::unique_ptr<dds::RolloutServer> rollouts;
+  std::unique_ptr<RolloutServer> rollouts;
   std::thread thread;
   std::mutex mu;
 };
@@ -141,7 +141,7 @@ TEST(DdsRollouts, PoolPartnersTravelAndASilentWorkersOrderIsReissued) {
   std::atomic<bool> hung{false}, release{false};
   auto real = MakeRolloutHandler(1);
   Worker* w2_ptr = nullptr;
-  auto hanging = [&](const dds::OrderMsg& order, const dds::WeightsLookup& weights) -> dds::ResultMsg {
+  auto hanging = [&](const WorkOrder& order, const WeightsLookup& weights) -> WorkDone {
     if (!hung.exchange(true)) {
       std::thread([&] { w2_ptr->Silence(); }).detach();
       while (!release) std::this_thread::sleep_for(5ms);
@@ -251,11 +251,11 @@ TEST(DdsRollouts, AFailedOrUnusableResultIsReissuedAndAThirdFailureStopsTheRun) 
   auto real = MakeRolloutHandler(1);
   std::atomic<int> calls{0};
   // The first result is an error, the second has a column too few: both are re-issued.
-  auto flaky = [&](const dds::OrderMsg& order, const dds::WeightsLookup& weights) -> dds::ResultMsg {
+  auto flaky = [&](const WorkOrder& order, const WeightsLookup& weights) -> WorkDone {
     const int n = calls++;
     if (n == 0) throw InputError("a simulated failure");
-    dds::ResultMsg r = real(order, weights);
-    if (n == 1) --r.columns;
+    WorkDone r = real(order, weights);
+    if (n == 1) --r.output.buffer.N;  // its header then names a column too few
     return r;
   };
   {
@@ -271,7 +271,7 @@ TEST(DdsRollouts, AFailedOrUnusableResultIsReissuedAndAThirdFailureStopsTheRun) 
     EXPECT_EQ(collector.stats().reissued, 2u);
   }
   // A worker whose every result fails: the run stops with the error, not silently.
-  Worker bad(d, "bad", [](const dds::OrderMsg&, const dds::WeightsLookup&) -> dds::ResultMsg {
+  Worker bad(d, "bad", [](const WorkOrder&, const WeightsLookup&) -> WorkDone {
     throw InputError("always broken");
   });
   DdsCollectorOptions o;
@@ -291,7 +291,7 @@ TEST(DdsRollouts, AFailedOrUnusableResultIsReissuedAndAThirdFailureStopsTheRun) 
 TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
   dds::Domain d(DomainFor(12));
   Worker w1(d, "w1");
-  dds::RolloutClient client(d, "run-malformed");
+  RolloutClient client(d, "run-malformed");
   ASSERT_TRUE(WaitFor([&] { return client.Workers().count("w1") == 1; }));
   dds_qos_t* q = dds_create_qos();
   dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
@@ -323,13 +323,13 @@ TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
   r.channels = 26;
   r.critic_channels = 52;
   r.error = const_cast<char*>("");
-  client.set_job(3);
+  client.set_job(3, nullptr);  // no orders: every result of job 3 is malformed
   r.job = 3;
   r.shard = 1;
   ASSERT_GE(dds_write(results, &r), 0);
   ASSERT_TRUE(WaitFor([&] { return client.malformed() >= 1; }));
   // Counted, and handed over as a failure of its shard (so the trainer re-issues it), unpacked never.
-  std::vector<dds::ResultMsg> got = client.Take(1000000);
+  std::vector<Received> got = client.Take(1000000);
   ASSERT_EQ(got.size(), 1u);
   EXPECT_EQ(got[0].shard, 1);
   EXPECT_NE(got[0].error.find("malformed"), std::string::npos);
@@ -345,4 +345,4 @@ TEST(DdsRollouts, MalformedOrdersAndResultsAreIgnoredAndCounted) {
 }
 
 }  // namespace
-}  // namespace goat::cli
+}  // namespace goat::training::remote

@@ -15,7 +15,7 @@
 #include "game/state_json.h"
 #include "goat_dds.h"
 #include "server/core/game.h"
-#include "server/dds/dds.h"
+#include "dds/agents.h"
 
 namespace goat::dds {
 namespace {

@@ -1,9 +1,7 @@
-// Remote agents over Cyclone DDS (issue 18; Debian cyclonedds-dev, types from goat_dds.idl by
-// idlc). Depends on the engine and the agents only — not on server/core and not on training; the
-// CLI wires it into the server (a SeatAgent adapter) and runs `goat worker`.
+// Remote agents over Cyclone DDS (issue 18): the server asks a worker for every action of a seat.
+// Not on server/core and not on training; the CLI wires it into the server (a SeatAgent adapter)
+// and runs `goat worker`.
 //
-// - Domain: one DDS participant on a domain id with the given configuration (by default
-//   loopback only: no multicast, peer 127.0.0.1), and the three topics.
 // - AgentClient (server side): publishes one AgentRequest per tick and seat, collects the
 //   replies on its own thread; Poll() says whether the reply for a request has come. Workers are
 //   known from their heartbeats.
@@ -25,38 +23,9 @@
 #include <thread>
 #include <vector>
 
+#include "dds/domain.h"
+
 namespace goat::dds {
-
-// The Cyclone DDS configuration of one machine: loopback only, no multicast (as
-// ../shared/config/cyclonedds-loopback.xml).
-std::string LoopbackConfig();
-// The version of the types' meaning: heartbeats of another protocol are not used.
-constexpr int kProtocol = 2;
-// Steady clock, microseconds (the deadline's clock; the server and its workers on one machine
-// share it; across machines only the server compares against it).
-int64_t NowUs();
-
-class Domain {
- public:
-  // config: Cyclone DDS XML; "" uses LoopbackConfig(). Throws InputError if DDS cannot start.
-  explicit Domain(int domain_id, const std::string& config = "");
-  ~Domain();
-  Domain(const Domain&) = delete;
-  Domain& operator=(const Domain&) = delete;
-  int domain_id() const { return domain_id_; }
-  int32_t participant() const { return participant_; }
-  int32_t request_topic() const { return request_topic_; }
-  int32_t reply_topic() const { return reply_topic_; }
-  int32_t heartbeat_topic() const { return heartbeat_topic_; }
-  int32_t weights_topic() const { return weights_topic_; }
-  int32_t order_topic() const { return order_topic_; }
-  int32_t result_topic() const { return result_topic_; }
-
- private:
-  int domain_id_;
-  int32_t domain_ = 0, participant_ = 0, request_topic_ = 0, reply_topic_ = 0, heartbeat_topic_ = 0;
-  int32_t weights_topic_ = 0, order_topic_ = 0, result_topic_ = 0;
-};
 
 struct Reply {
   int action = 4;
@@ -74,7 +43,8 @@ class AgentClient {
   AgentClient& operator=(const AgentClient&) = delete;
   // Publishes a request; returns its seq (per game and seat, from 0).
   uint64_t Request(const std::string& game_id, int seat, uint64_t seq, const std::string& agent,
-                   const std::string& layout, bool old_dynamics, const std::string& state_json, int64_t deadline_us);
+                   const std::string& layout, bool old_dynamics, const std::string& state_json,
+                   int64_t deadline_us);
   // The reply to (game, seat, seq) once it has come (taken: a second call gives nullopt).
   std::optional<Reply> Poll(const std::string& game_id, int seat, uint64_t seq);
   // Poll, waiting up to `timeout_us` for the reply (woken when it comes).

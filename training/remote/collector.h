@@ -1,7 +1,6 @@
-// Where the CLI joins Cyclone DDS (server/dds) to the trainer (training): a RolloutCollector that
-// spreads an iteration's shards over the rollout workers that are up (`goat train … --workers
-// dds[:N]`), and the function a `goat worker` runs for an order (the engine and the network core,
-// through training::RunShard — the same code as a local sharded rollout, so the numbers are equal).
+// The trainer's remote rollouts (`goat train … --workers dds[:N]`): a RolloutCollector that
+// spreads an iteration's shards over the rollout workers that are up, re-issuing the orders of
+// workers that go silent, miss their deadline or send an unusable result.
 //
 // Weights are versioned: the learner's are published under "<run>/learner" with the iteration
 // count as version before each iteration's orders; network partners once under
@@ -17,10 +16,11 @@
 #include <set>
 #include <string>
 
-#include "server/dds/rollout.h"
+#include "goat_dds.h"
+#include "training/remote/transport.h"
 #include "training/shards.h"
 
-namespace goat::cli {
+namespace goat::training::remote {
 
 struct DdsCollectorOptions {
   int workers = 1;      // wait (up to wait_s) for this many workers before the first iteration
@@ -37,17 +37,17 @@ struct DdsCollectorStats {
   std::map<std::string, uint64_t> shards_by_worker;
 };
 
-class DdsCollector : public training::RolloutCollector {
+class DdsCollector : public RolloutCollector {
  public:
   DdsCollector(dds::Domain& domain, DdsCollectorOptions options);
-  std::vector<training::ShardOutput> Collect(const training::CollectJob& job) override;
+  std::vector<ShardOutput> Collect(const CollectJob& job) override;
   const DdsCollectorStats& stats() const { return stats_; }
   const std::string& run() const { return client_.run(); }
 
  private:
-  dds::PartnerSpecMsg Describe(training::PartnerPolicy* p);
+  goat_dds_PartnerSpec Describe(PartnerPolicy* p);
   void WaitForWorkers();
-  dds::RolloutClient client_;
+  RolloutClient client_;
   DdsCollectorOptions options_;
   DdsCollectorStats stats_;
   bool waited_ = false;
@@ -55,10 +55,7 @@ class DdsCollector : public training::RolloutCollector {
   std::optional<uint64_t> published_;  // the learner version last published
   uint64_t partner_keys_ = 0;          // partners get fresh weights keys, never reused
   std::set<std::string> warned_gemm_;  // Collect calls: each one's orders and results carry its number
-  std::map<const training::PartnerPolicy*, dds::PartnerSpecMsg> partners_;
+  std::map<const PartnerPolicy*, goat_dds_PartnerSpec> partners_;
 };
 
-// The rollout handler of a worker with `threads` threads.
-dds::RolloutHandler MakeRolloutHandler(int threads);
-
-}  // namespace goat::cli
+}  // namespace goat::training::remote
