@@ -2,10 +2,7 @@
 // GameHost, server/core/lobby.h). Internal to server/net.
 #pragma once
 
-#include <utility>  // Boost 1.74 asio/awaitable.hpp needs std::exchange
-
-#include <boost/asio.hpp>
-#include <boost/beast.hpp>
+#include "server/net/beast.h"
 #include <functional>
 #include <memory>
 #include <optional>
@@ -13,12 +10,6 @@
 #include "server/core/lobby.h"
 
 namespace goat::server {
-
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
 
 // A game's strand and timer.
 class AsioHost final : public GameHost, public std::enable_shared_from_this<AsioHost> {

@@ -7,12 +7,6 @@
 
 namespace goat::server {
 
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
-
 // Serves the connection until it closes or upgrades to a WebSocket.
 void StartHttpSession(Server::Impl& server, tcp::socket socket, std::unique_ptr<ConnSlot> slot);
 

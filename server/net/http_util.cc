@@ -7,12 +7,6 @@
 
 namespace goat::server {
 
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
-
 const char* MimeType(const std::string& path) {
   auto ends = [&](const char* ext) {
     size_t n = std::strlen(ext);

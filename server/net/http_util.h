@@ -2,22 +2,13 @@
 // contained files, the address key budgets are counted under, X-Forwarded-For.
 #pragma once
 
-#include <utility>  // Boost 1.74 asio/awaitable.hpp needs std::exchange
-
-#include <boost/asio.hpp>
-#include <boost/beast.hpp>
+#include "server/net/beast.h"
 #include <filesystem>
 #include <string>
 #include <string_view>
 #include <vector>
 
 namespace goat::server {
-
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
 
 const char* MimeType(const std::string& path);
 // A relative path of plain segments (letters, digits, '-', '_', '.'; no "..", no hidden files).

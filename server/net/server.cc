@@ -1,15 +1,11 @@
 #include "server/net/server.h"
 
+#include <boost/asio/signal_set.hpp>
+
 #include "server/net/http_util.h"
 #include "server/net/server_impl.h"
 
 namespace goat::server {
-
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
 
 void Server::Impl::Shutdown() {
   {

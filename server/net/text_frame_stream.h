@@ -1,21 +1,12 @@
 // The WebSocket's text frames and their UTF-8 check (internal to server/net).
 #pragma once
 
-#include <utility>  // Boost 1.74 asio/awaitable.hpp needs std::exchange
-
-#include <boost/asio.hpp>
-#include <boost/beast.hpp>
+#include "server/net/beast.h"
 #include <cstdint>
 #include <deque>
 #include <string_view>
 
 namespace goat::server {
-
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
 
 // Sits between Beast's WebSocket stream and the TCP stream and marks client text frames as binary
 // (the opcode is in the frame's unmasked first byte), so Beast does not check UTF-8 itself: its

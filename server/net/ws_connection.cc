@@ -5,12 +5,6 @@
 
 namespace goat::server {
 
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
-
 namespace {
 
 // One WebSocket connection: read loop, bounded send queue, close handshake.

@@ -7,12 +7,6 @@
 
 namespace goat::server {
 
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
-
 // Takes over an upgraded HTTP connection: registers it in server.connections and runs it.
 void StartWsConnection(Server::Impl& server, tcp::socket socket, std::unique_ptr<ConnSlot> slot,
                        http::request<http::string_body> req);
