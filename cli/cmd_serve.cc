@@ -1,5 +1,6 @@
 // goat serve: the real-time game server (free play and bot games), until SIGINT/SIGTERM.
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 
 #include "cli/commands.h"
@@ -119,9 +120,16 @@ Runner RegisterServe(CLI::App& app) {
       for (const auto& st : service->studies())
         std::fprintf(stderr, "goat serve: study '%s' at http://%s:%d/study/%s (database %s)\n", st.id.c_str(),
                      c.host.c_str(), port, st.id.c_str(), c.db_path.c_str());
-      if (admin_made)
-        std::fprintf(stderr, "goat serve: admin token (this run only; set $GOAT_ADMIN_TOKEN to keep one): %s\n",
-                     c.admin_token.c_str());
+      if (admin_made) {
+        // Never on the terminal or in a log: a file only this user may read.
+        const std::string file =
+            (std::filesystem::path(c.db_path).parent_path() / "admin_token").string();
+        server::WriteSecretFile(file, c.admin_token);
+        std::fprintf(stderr,
+                     "goat serve: the admin token of this run is in %s (mode 0600; set $GOAT_ADMIN_TOKEN or "
+                     "admin_token_file to keep one)\n",
+                     file.c_str());
+      }
     }
     if (!token_file.empty())
       std::fprintf(stderr, "goat serve: bots authenticate with the token in %s (goat agents play reads it)\n",

@@ -294,6 +294,23 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
   return c;
 }
 
+void WriteSecretFile(const std::string& path, const std::string& secret) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (fs::path(path).has_parent_path()) fs::create_directories(fs::path(path).parent_path(), ec);
+  const std::string tmp = path + ".tmp";
+  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0600);
+  const std::string line = secret + "\n";
+  bool ok = fd >= 0 && ::fchmod(fd, 0600) == 0 &&
+            ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
+  if (fd >= 0) ::close(fd);
+  if (ok) {
+    fs::rename(tmp, path, ec);
+    ok = !ec;
+  }
+  if (!ok) throw InputError("cannot write the secret file " + path);
+}
+
 std::string EnsureBotToken(ServerConfig& config) {
   if (!config.bots || !config.bot_token.empty()) return "";
   namespace fs = std::filesystem;
@@ -310,20 +327,8 @@ std::string EnsureBotToken(ServerConfig& config) {
       return path;
     }
   }
-  std::error_code ec;
-  if (fs::path(path).has_parent_path()) fs::create_directories(fs::path(path).parent_path(), ec);
   const std::string token = RandomHex128();
-  const std::string tmp = path + ".tmp";
-  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0600);
-  const std::string line = token + "\n";
-  bool ok = fd >= 0 && ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) &&
-            ::fsync(fd) == 0;
-  if (fd >= 0) ::close(fd);
-  if (ok) {
-    fs::rename(tmp, path, ec);
-    ok = !ec;
-  }
-  if (!ok) throw InputError("cannot write the bot token file " + path);
+  WriteSecretFile(path, token);
   config.bot_token = token;
   return path;
 }

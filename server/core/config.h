@@ -83,5 +83,8 @@ ServerConfig ParseServerConfig(const std::string& text, const std::string& sourc
 // makes a random one (128 bits) and writes it there (mode 0600, folder created). Returns the
 // file's path, or "" when the config already had a token. Throws InputError if it cannot.
 std::string EnsureBotToken(ServerConfig& config);
+// Writes `secret` and a newline to `path` (mode 0600, atomically, folder created); throws
+// InputError if it cannot.
+void WriteSecretFile(const std::string& path, const std::string& secret);
 
 }  // namespace goat::server

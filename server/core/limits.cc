@@ -37,6 +37,38 @@ void StepBudget::Charge(BudgetClock::time_point now) {
   tokens_ = std::max(-burst_, tokens_ - 1.0);
 }
 
+AdminGuard::Result AdminGuard::Check(const std::string& given, const std::string& address,
+                                     BudgetClock::time_point now) {
+  if (token_.empty()) return Result::kNoToken;
+  if (ConstantTimeEqual(given, token_)) return Result::kOk;
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = windows_.find(address);
+  if (it == windows_.end()) {
+    if (windows_.size() >= 4096) {
+      // Full: the address with the fewest failures goes (the longest silent among them), so a
+      // flood of one-off guesses from many addresses evicts itself, never a locked address.
+      auto out = windows_.begin();
+      for (auto w = windows_.begin(); w != windows_.end(); ++w)
+        if (w->second.failures < out->second.failures ||
+            (w->second.failures == out->second.failures && w->second.last < out->second.last))
+          out = w;
+      windows_.erase(out);
+    }
+    it = windows_.emplace(address, Window{now, now, 0}).first;
+  }
+  Window& w = it->second;
+  if (now - w.start > std::chrono::minutes(1)) w = Window{now, now, 0};
+  w.last = now;
+  if (w.failures >= 10) return Result::kLocked;
+  ++w.failures;
+  return Result::kDenied;
+}
+
+size_t AdminGuard::followed() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return windows_.size();
+}
+
 std::string RandomHex128() {
   unsigned char bytes[16];
   size_t got = 0;

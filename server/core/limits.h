@@ -3,6 +3,7 @@
 #pragma once
 
 #include <chrono>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -28,6 +29,31 @@ class StepBudget {
   double rate_, burst_, tokens_;
   BudgetClock::time_point last_{};
   bool started_ = false;
+};
+
+// The admin token check shared by the HTTP admin routes and the WebSocket admin hello (issue 28
+// item 10). The token is compared in constant time. An address with 10 wrong tokens in a minute is
+// locked for the rest of that minute: its wrong tokens are answered kLocked (429) and no longer
+// logged one by one. The right token is accepted even from a locked address — the token is at
+// least 128 random bits, so it cannot be guessed, and a lockout that refused it too would let
+// anyone behind the admin's address (a NAT, a campus proxy) lock the admin out. At most 4,096
+// addresses are followed; a new one then replaces one with the fewest failures (a flood of one-off
+// guesses from many addresses evicts itself and never frees a locked address).
+class AdminGuard {
+ public:
+  enum class Result { kOk, kNoToken, kDenied, kLocked };
+  explicit AdminGuard(std::string token) : token_(std::move(token)) {}
+  Result Check(const std::string& given, const std::string& address, BudgetClock::time_point now);
+  size_t followed() const;  // addresses with failures in their current window (for tests)
+
+ private:
+  struct Window {
+    BudgetClock::time_point start{}, last{};
+    int failures = 0;
+  };
+  std::string token_;
+  mutable std::mutex mu_;
+  std::map<std::string, Window> windows_;
 };
 
 // 128 bits from the operating system (getrandom), as 32 lower-case hex digits.

@@ -14,7 +14,14 @@ namespace goat::server {
 namespace ov = goat::overcooked;
 
 std::optional<bool> TrainedDynamics(const std::string& agent) {
-  const std::string dir = agents::CheckpointDir(agent);
+  // A remote agent ("dds:<name>") runs on its worker: its checkpoint may or may not be here too.
+  const bool remote = agent.rfind("dds:", 0) == 0;
+  std::string dir;
+  try {
+    dir = agents::CheckpointDir(remote ? agent.substr(4) : agent);
+  } catch (const InputError&) {
+    if (!remote) throw;
+  }
   if (dir.empty()) return std::nullopt;
   std::ifstream in(std::filesystem::path(dir) / "config.json");
   const auto cfg = nlohmann::json::parse(in, nullptr, false);
@@ -38,6 +45,7 @@ Lobby::Lobby(ServerConfig config, HostFactory hosts, std::function<TimePoint()> 
       clock_(std::move(clock)),
       agent_factory_(std::move(agent_factory)),
       metrics_(metrics),
+      admin_guard_(config_.admin_token),
       replays_(std::make_unique<ReplayStore>(
           config_.replays_dir, static_cast<uint64_t>(config_.replays_quota_mb) << 20)),
       id_rng_(std::random_device{}() ^ (static_cast<uint64_t>(std::random_device{}()) << 32)) {

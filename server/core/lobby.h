@@ -15,6 +15,7 @@
 
 #include "server/core/config.h"
 #include "server/core/game.h"
+#include "server/core/limits.h"
 #include "server/core/metrics.h"
 #include "server/core/protocol.h"
 #include "server/core/replay.h"
@@ -94,6 +95,8 @@ class Lobby {
   const ServerConfig& config() const { return config_; }
   TimePoint now() const { return clock_(); }
   Metrics* metrics() const { return metrics_; }
+  // The admin token check of the HTTP routes and the WebSocket hello (one lockout table).
+  AdminGuard& admin_guard() { return admin_guard_; }
 
   struct Created {
     std::shared_ptr<LiveGame> live;
@@ -133,6 +136,7 @@ class Lobby {
   std::function<TimePoint()> clock_;
   AgentFactory agent_factory_;
   Metrics* metrics_;
+  AdminGuard admin_guard_;
   std::unique_ptr<ReplayStore> replays_;
   mutable std::mutex mu_;
   std::map<std::string, std::shared_ptr<LiveGame>> games_;

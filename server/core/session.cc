@@ -187,8 +187,14 @@ void Session::Handle(const ClientMessage& m) {
       }
       is_bot_ = true;
     } else if (m.client == "admin") {
-      if (cfg.admin_token.empty() || !ConstantTimeEqual(m.token.value_or(""), cfg.admin_token)) {
+      // The same guard as the HTTP admin routes: wrong tokens count against the address.
+      const AdminGuard::Result auth = lobby_.admin_guard().Check(m.token.value_or(""), address_, BudgetClock::now());
+      if (auth != AdminGuard::Result::kOk) {
         if (auto* mt = lobby_.metrics()) mt->refused_auth.fetch_add(1, std::memory_order_relaxed);
+        if (auth == AdminGuard::Result::kLocked) {
+          Error(ErrorCode::kUnauthorized, "too many wrong admin tokens from this address; wait a minute", m.id, true);
+          return;
+        }
         log::Limited(log::Level::kWarn, "refused", address_, {{"what", "admin"}, {"why", "bad token"}, {"address", address_}});
         Error(ErrorCode::kUnauthorized, "a valid admin token is required", m.id, true);
         return;

@@ -5,12 +5,6 @@
 
 namespace goat::server {
 
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
-
 void Server::Impl::DoAccept() {
   acceptor.async_accept(asio::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
     if (ec == asio::error::operation_aborted || !acceptor.is_open()) return;
@@ -96,21 +90,19 @@ void Server::Impl::Forget(uint64_t id) {
 }
 
 Server::Impl::Auth Server::Impl::CheckAdmin(std::string_view authorization, const std::string& ip) {
-  if (config.admin_token.empty()) return Auth::kNoToken;
-  const TimePoint now = Clock::now();
-  std::lock_guard<std::mutex> lock(auth_mu);
-  auto& [window, fails] = auth_failures[ip];
-  if (now - window > std::chrono::minutes(1)) {
-    window = now;
-    fails = 0;
-  }
-  if (fails >= 10) return Auth::kLocked;
   const std::string given = StartsWith(authorization, "Bearer ") ? std::string(authorization.substr(7)) : "";
-  if (ConstantTimeEqual(given, config.admin_token)) return Auth::kOk;
-  ++fails;
+  switch (lobby->admin_guard().Check(given, ip, BudgetClock::now())) {
+    case AdminGuard::Result::kOk:
+      return Auth::kOk;
+    case AdminGuard::Result::kNoToken:
+      return Auth::kNoToken;
+    case AdminGuard::Result::kLocked:
+      return Auth::kLocked;
+    case AdminGuard::Result::kDenied:
+      break;
+  }
   metrics.refused_auth.fetch_add(1, std::memory_order_relaxed);
-  log::Limited(log::Level::kWarn, "refused", ip, {{"what", "admin"}, {"why", "bad token"}, {"address", ip}, {"failures_this_minute", fails}});
-  if (auth_failures.size() > 4096) auth_failures.clear();
+  log::Limited(log::Level::kWarn, "refused", ip, {{"what", "admin"}, {"why", "bad token"}, {"address", ip}});
   return Auth::kDenied;
 }
 

@@ -3,11 +3,6 @@
 #pragma once
 
 #include <algorithm>
-#include <utility>  // Boost 1.74 asio/awaitable.hpp needs std::exchange
-
-#include <boost/asio.hpp>
-#include <boost/asio/signal_set.hpp>
-#include <boost/beast.hpp>
 #include <condition_variable>
 #include <cstdlib>
 #include <deque>
@@ -31,16 +26,11 @@
 #include "server/core/log.h"
 #include "server/core/session.h"
 
+#include "server/net/beast.h"
 #include "server/net/host.h"
 #include "server/net/server.h"
 
 namespace goat::server {
-
-namespace asio = boost::asio;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace websocket = beast::websocket;
-using tcp = asio::ip::tcp;
 
 struct Server::Impl {
   Impl(ServerConfig c, AgentFactory agents)
@@ -98,8 +88,8 @@ struct Server::Impl {
   bool OriginAllowed(std::string_view origin) const {
     return std::find(origins.begin(), origins.end(), origin) != origins.end();
   }
-  // Admin routes: the bearer token, compared in constant time; failures are counted per
-  // address and an address with 10 failures in a minute is refused for the rest of it.
+  // Admin routes: the bearer token, through the lobby's AdminGuard (constant time; an address
+  // with 10 wrong tokens in a minute gets kLocked for its wrong ones, never for the right one).
   enum class Auth { kOk, kNoToken, kDenied, kLocked };
   Auth CheckAdmin(std::string_view authorization, const std::string& ip);
   void Shutdown();
@@ -117,8 +107,6 @@ struct Server::Impl {
   std::atomic<uint64_t> next_conn_id{1};  // internal keys only; clients see RandomHex128 ids
   std::vector<std::string> origins;
   TimePoint last_backoff_log{};
-  std::mutex auth_mu;
-  std::map<std::string, std::pair<TimePoint, int>> auth_failures;
   asio::io_context ioc;
   std::optional<asio::steady_timer> accept_backoff;
   std::optional<asio::executor_work_guard<asio::io_context::executor_type>> work;

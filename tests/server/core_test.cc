@@ -12,6 +12,7 @@
 #include "game/check.h"
 #include "game/state_json.h"
 #include "server/core/game.h"
+#include "server/core/limits.h"
 #include "server/core/lobby.h"
 #include "server/core/session.h"
 
@@ -100,6 +101,25 @@ struct Fixture {
   std::unique_ptr<Game> game;
   TimePoint t0 = TimePoint{} + std::chrono::hours(1);
 };
+
+// Issue 28 item 10: ten wrong admin tokens in a minute lock an address's wrong guesses, never the
+// right token (a 128-bit token cannot be guessed; the admin may share the address); a flood of
+// one-off guesses from thousands of addresses neither frees a locked address nor grows the table.
+TEST(ServerAdminGuard, WrongTokensLockAnAddressButNeverTheRightToken) {
+  const std::string token = "0123456789abcdef0123456789abcdef";
+  AdminGuard g(token);
+  auto t = BudgetClock::now();
+  for (int i = 0; i < 10; ++i) EXPECT_EQ(g.Check("guess" + std::to_string(i), "10.0.0.1", t), AdminGuard::Result::kDenied);
+  EXPECT_EQ(g.Check("guess", "10.0.0.1", t), AdminGuard::Result::kLocked);
+  EXPECT_EQ(g.Check(token, "10.0.0.1", t), AdminGuard::Result::kOk);
+  EXPECT_EQ(g.Check("guess", "10.0.0.2", t), AdminGuard::Result::kDenied);  // another address
+  for (int i = 0; i < 5000; ++i) g.Check("x", "192.168." + std::to_string(i / 256) + "." + std::to_string(i % 256), t);
+  EXPECT_LE(g.followed(), 4096u);
+  EXPECT_EQ(g.Check("guess", "10.0.0.1", t), AdminGuard::Result::kLocked);
+  t += std::chrono::seconds(61);  // the minute is over
+  EXPECT_EQ(g.Check("guess", "10.0.0.1", t), AdminGuard::Result::kDenied);
+  EXPECT_EQ(AdminGuard("").Check(token, "10.0.0.1", t), AdminGuard::Result::kNoToken);
+}
 
 TEST(ServerGame, ExactlyHorizonStepsOnTheDeadlineGrid) {
   Fixture f(12);

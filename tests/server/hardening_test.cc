@@ -592,9 +592,21 @@ TEST(Hardening, ReplaysAndMetricsNeedTheAdminTokenWhenFreePlayIsOff) {
   EXPECT_NE(list.find("gx.jsonl"), std::string::npos);
   EXPECT_NE(Http(port, "/replays/20261218T000000Z_cramped_room_gx.jsonl", auth).find("200 OK"), std::string::npos);
   EXPECT_NE(Http(port, "/api/admin/metrics", auth).find("\"games_live\""), std::string::npos);
-  // Failed attempts are limited: after 10 wrong tokens in a minute even the right one waits.
+  // Failed attempts are limited: after 10 wrong tokens in a minute the address's guesses get 429,
+  // the WebSocket admin hello counts against the same address, and the right token still works.
   for (int i = 0; i < 10; ++i) Http(port, "/api/replays", "Authorization: Bearer wrong\r\n");
-  EXPECT_NE(Http(port, "/api/replays", auth).find("429"), std::string::npos);
+  EXPECT_NE(Http(port, "/api/replays", "Authorization: Bearer wrong\r\n").find("429"), std::string::npos);
+  EXPECT_NE(Http(port, "/api/replays", auth).find("200 OK"), std::string::npos);
+  WsClient ws;
+  ws.Connect("ws://127.0.0.1:" + std::to_string(port) + "/ws");
+  ws.SendText(R"({"type":"hello","protocol":1,"client":"admin","token":"guess"})");
+  EXPECT_NE(ReadType(ws, "error").dump().find("too many wrong admin tokens"), std::string::npos);
+  ws.Abort();
+  WsClient right;
+  right.Connect("ws://127.0.0.1:" + std::to_string(port) + "/ws");
+  right.SendText(std::string(R"({"type":"hello","protocol":1,"client":"admin","token":")") + kAdmin + "\"}");
+  EXPECT_EQ(ReadType(right, "welcome")["type"], "welcome");
+  right.Abort();
 }
 
 TEST(Hardening, HealthzCarriesNoDataAndIdsAreRandom) {
