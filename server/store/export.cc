@@ -1,5 +1,7 @@
 #include "server/store/export.h"
 
+#include <cstring>
+
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -12,10 +14,8 @@ namespace goat::server::store {
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-namespace {
-
 std::string CsvField(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  if (s.find_first_of(",;\"\t\n\r") == std::string::npos) return s;
   std::string out = "\"";
   for (char c : s) {
     if (c == '"') out += '"';
@@ -23,6 +23,21 @@ std::string CsvField(const std::string& s) {
   }
   return out + "\"";
 }
+
+std::string InertText(const std::string& s) {
+  std::string out;
+  out.reserve(s.size() + 2);
+  bool cell_start = true;  // the start of the value, or just after a separator a reader may split at
+  for (char c : s) {
+    if (cell_start && std::strchr("=+-@", c) && c != '\0') out += '\'';
+    out += c;
+    cell_start = std::strchr(",;\t\n\r", c) && c != '\0';
+  }
+  if (!out.empty() && (out[0] == '\t' || out[0] == '\r')) out.insert(0, 1, '\'');
+  return out;
+}
+
+namespace {
 
 void CsvRow(std::ofstream& out, const std::vector<std::string>& cells) {
   for (size_t i = 0; i < cells.size(); ++i) out << (i ? "," : "") << CsvField(cells[i]);
@@ -215,12 +230,7 @@ ExportSummary ExportStudy(Db& db, const ExportOptions& o) {
     Stmt a(db, "SELECT a.participant_id, a.page, a.question_id, a.value, a.answered_at FROM answers a JOIN participants p "
                "ON p.id = a.participant_id WHERE p.study_id = ? AND " + who + " ORDER BY a.participant_id, a.answered_at");
     a.Bind(1, o.study);
-    // Free text from participants: a cell a spreadsheet would run as a formula is quoted with '.
-    auto text = [](std::string v) {
-      if (!v.empty() && std::string("=+-@\t\r").find(v[0]) != std::string::npos) v.insert(0, 1, '\'');
-      return v;
-    };
-    while (a.Step()) CsvRow(ac, {a.Text(0), a.Text(1), a.Text(2), text(a.Text(3)), a.Text(4)});
+    while (a.Step()) CsvRow(ac, {a.Text(0), a.Text(1), a.Text(2), InertText(a.Text(3)), a.Text(4)});
     if (o.include_prolific_ids) {
       auto bc = Open(o, "bonus.csv", &s);
       CsvRow(bc, {"prolific_pid", "participant_id", "total_score"});

@@ -31,6 +31,14 @@ struct ExportSummary {
 
 ExportSummary ExportStudy(Db& db, const ExportOptions& o);
 
+// One CSV cell: quoted (with doubled quotes) when it holds a comma, semicolon, quote, tab or line
+// break, so it stays one cell in readers that split at either separator.
+std::string CsvField(const std::string& s);
+// A participant's free text made inert for spreadsheets: a ' before every formula start (= + - @)
+// at the start of the value or after a comma, semicolon, tab or line break (where a reader that
+// splits there would start a cell), and before a leading tab or carriage return.
+std::string InertText(const std::string& s);
+
 // The 14 standard columns of overcooked_ai's human data, in order.
 const std::vector<std::string>& StandardStepColumns();
 

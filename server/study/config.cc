@@ -1,5 +1,6 @@
 #include "server/study/config.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -220,7 +221,15 @@ StudyConfig ParseStudyConfig(const std::string& text, const std::string& source,
     const std::string file = o.Str("consent_file", "", 500);
     if (consent.empty() == file.empty()) o.Fail("consent", "give exactly one of 'consent' and 'consent_file'");
     if (!file.empty()) {
+      // The consent text is served to anonymous participants: only a file of the study file's
+      // own folder (or below it) may be named, symlinks resolved.
       const fs::path path = fs::path(base_dir) / file;
+      std::error_code ec;
+      const fs::path root = fs::weakly_canonical(fs::path(base_dir).empty() ? fs::path(".") : fs::path(base_dir), ec);
+      const fs::path real = fs::weakly_canonical(path, ec);
+      const auto [end, at] = std::mismatch(root.begin(), root.end(), real.begin(), real.end());
+      if (fs::path(file).is_absolute() || ec || end != root.end() || real == root)
+        o.Fail("consent_file", "'" + file + "' is not a file inside the study file's folder " + root.string());
       std::ifstream in(path);
       if (!in) o.Fail("consent_file", "cannot read " + path.string());
       std::stringstream ss;

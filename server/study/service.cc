@@ -718,9 +718,12 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
       t.game_seed = seed;
       t.position = r.position;
       t.plan_row = row;
+      // A partner on a DDS worker ("dds:<name>") has no checkpoint on this machine to name.
+      const bool remote = r.agent.rfind("dds:", 0) == 0;
       t.meta_json = json{{"action_selection", c.action_selection},
                          {"registry_name", r.agent},
-                         {"checkpoint", agents::CheckpointDir(r.agent)},
+                         {"checkpoint", remote ? "" : agents::CheckpointDir(r.agent)},
+                         {"remote", remote},
                          {"protocol_version", kProtocolVersion}}
                         .dump();
       records::InsertTrial(db, t);

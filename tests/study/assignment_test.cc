@@ -1,6 +1,9 @@
 // server/study: the study file's strict parsing and the assignment scheme's balance.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <filesystem>
+#include <fstream>
 #include <set>
 
 #include "game/check.h"
@@ -168,6 +171,36 @@ TEST(StudyConfig, RemoteAgentsAreValidAndTheirLocalNamesStillChecked) {
   EXPECT_EQ(ValidateStudy(ParseStudyConfig(with("dds:greedy"), "s.json"), "."), std::vector<std::string>{});
   // An embedded agent that does not exist is still a problem.
   EXPECT_EQ(ValidateStudy(ParseStudyConfig(with("no_such_agent"), "s.json"), ".").size(), 1u);
+}
+
+// Issue 28 item 13: the consent text is served to anyone, so consent_file names a file of the
+// study file's folder only (no absolute path, no "..", no symlink out of it).
+TEST(StudyConfig, TheConsentFileStaysInsideTheStudysFolder) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("goat-consent-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "study" / "texts");
+  std::ofstream(dir / "study" / "texts" / "consent.md") << "You may withdraw at any time.";
+  std::ofstream(dir / "secret.txt") << "not for participants";
+  fs::create_symlink(dir / "secret.txt", dir / "study" / "texts" / "link.md");
+  auto with = [](const std::string& file) {
+    return R"({"id":"t","title":"T","prolific":{"completion_codes":{"complete":"C"}},"consent_file":")" + file +
+           R"(","instructions":[{"title":"a","text":"b"}],"layouts":[{"name":"cramped_room","quota":2}],
+      "agents":[{"type":"a","pattern":"stay","seeds":[0]},{"type":"b","pattern":"greedy","seeds":[0]}]})";
+  };
+  const std::string base = (dir / "study").string();
+  EXPECT_NE(ParseStudyConfig(with("texts/consent.md"), "s.json", base).consent.find("withdraw"), std::string::npos);
+  for (const std::string& bad : std::vector<std::string>{"../secret.txt", "texts/../../secret.txt",
+                                                         (dir / "secret.txt").string(), "texts/link.md",
+                                                         "/etc/passwd", "."}) {
+    try {
+      ParseStudyConfig(with(bad), "s.json", base);
+      ADD_FAILURE() << bad << " was accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("consent_file"), std::string::npos) << e.what();
+    }
+  }
+  fs::remove_all(dir);
 }
 
 TEST(StudyConfig, TheReplicaFileIsValid) {

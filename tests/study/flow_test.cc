@@ -38,7 +38,7 @@ std::string TempDir(const std::string& name) {
   return d.string();
 }
 
-std::string StudyJson(int grace_s = 5) {
+std::string StudyJson(int grace_s = 5, const std::string& beta = "greedy") {
   return R"({"id":"flow","title":"Flow test","prolific":{"study_id":"S1","completion_codes":{"complete":"CODE-OK","no_consent":"CODE-NO"}},
     "consent":"Please agree.",
     "instructions":[{"title":"Move","text":"Arrows.","image":"space-arrows.png"}],
@@ -49,15 +49,17 @@ std::string StudyJson(int grace_s = 5) {
     "final_questions":[{"id":"attn","type":"likert","text":"Pick Disagree","attention_expect":"Disagree"},
                        {"id":"comments","type":"text","text":"Comments","required":false}],
     "layouts":[{"name":"cramped_room","quota":10}],
-    "agents":[{"type":"alpha","pattern":"stay","seeds":[0,1]},{"type":"beta","pattern":"greedy","seeds":[0]}],
+    "agents":[{"type":"alpha","pattern":"stay","seeds":[0,1]},{"type":"beta","pattern":")" + beta + R"(","seeds":[0]}],
     "rounds":{"steps":20,"practice":{"layout":"cramped_room","partner":"stay","steps":10,"repeat_if_no_soup":false}},
     "tick_ms":50,"countdown_ms":0,"disconnect_grace_s":)" +
          std::to_string(grace_s) + R"(,"seed_base":7})";
 }
 
 struct Deployment {
-  explicit Deployment(const std::string& name, int grace_s = 5) : dir(TempDir(name)) {
-    config = ParseStudyConfig(StudyJson(grace_s), "flow.json");
+  explicit Deployment(const std::string& name, int grace_s = 5, const std::string& beta = "greedy",
+                      AgentFactory agents = EmbeddedAgentFactory())
+      : dir(TempDir(name)) {
+    config = ParseStudyConfig(StudyJson(grace_s, beta), "flow.json");
     ServerConfig c;
     c.port = 0;
     c.free_play = false;
@@ -68,7 +70,7 @@ struct Deployment {
     c.log_level = "warn";
     c.max_connections_per_ip = 64;
     store = std::make_unique<store::Store>(dir + "/goat.db");
-    server = std::make_unique<Server>(c);
+    server = std::make_unique<Server>(c, std::move(agents));
     service = std::make_unique<StudyService>(std::vector<StudyConfig>{config}, *store, server->lobby());
     service->Recover();
     service->AddRoutes(server->routes());
@@ -314,6 +316,39 @@ TEST(StudyFlow, ParallelAnswersCannotMultiplyQuizAttempts) {
     EXPECT_EQ(s["stage"], "ended");
     EXPECT_EQ(s["outcome"], "failed_quiz");
   }
+}
+
+// Issue 28 item 4: a partner played by a DDS worker ("dds:<name>") starts its rounds; its name
+// never reaches the checkpoint lookup of the trial's record (which failed every round with 500
+// "checkpoint 'dds:fcp:…' not found"). The factory stands in for the DDS one (`goat serve
+// --dds-domain`): a worker, here the embedded greedy agent, answers every `dds:` name.
+TEST(StudyFlow, RoundsWithARemotePartnerStart) {
+  AgentFactory embedded = EmbeddedAgentFactory();
+  AgentFactory remote = [embedded](const std::string& name, uint64_t seed) {
+    return embedded(name.rfind("dds:", 0) == 0 ? "greedy" : name, seed);
+  };
+  Deployment d("remote", 5, "dds:fcp:cramped_room:seed1", remote);
+  ASSERT_TRUE(ValidateStudy(d.config, std::string(GOAT_SOURCE_DIR) + "/web_static/instructions").empty());
+  SimParticipant p("127.0.0.1", d.port, "flow");
+  p.Enter("PROLIFIC_PID=rm&STUDY_ID=S1&SESSION_ID=a");
+  json s = p.Get();
+  int rounds = 0;
+  while (s["stage"] != "done" && s["stage"] != "ended" && rounds < 4) {
+    if (s["stage"] == "consent") {
+      p.Post("/api/participant/consent", {{"agree", true}});
+    } else if (s["stage"] == "practice" || s["stage"] == "round") {
+      const auto r = p.PlayRound(Wander);
+      EXPECT_EQ(r.end_reason, "horizon") << "round " << rounds << " did not start or end";
+      ++rounds;
+    } else {
+      p.AnswerPage(d.config, s);
+    }
+    s = p.Get();
+  }
+  EXPECT_EQ(rounds, 3);  // the practice and both main rounds
+  d.store->Flush();
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE status = 'complete' AND agent = 'dds:fcp:cramped_room:seed1'"), 1);
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE json_extract(meta, '$.remote') = 1"), 1);
 }
 
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "game/overcooked.h"
+#include "server/store/export.h"
 #include "server/store/store.h"
 
 namespace goat::server::store {
@@ -139,6 +140,26 @@ TEST(StudyStore, KillNineLosesNoDurableStep) {
     EXPECT_GE(present, last + 1) << "round " << round << " after " << wait_ms << " ms";
     EXPECT_EQ(present, max_t + 1) << "no gaps";
   }
+}
+
+}  // namespace
+}  // namespace goat::server::store
+
+namespace goat::server::store {
+namespace {
+
+// answers.csv (issue 28 item 12): free text with a separator, tab or line break is quoted, and a
+// formula start after any of them is made inert as at the start of the value.
+TEST(StudyExport, FreeTextIsQuotedAndItsFormulaStartsAreInert) {
+  EXPECT_EQ(CsvField(InertText("x;=cmd|' /C calc'!A0")), "\"x;'=cmd|' /C calc'!A0\"");
+  EXPECT_EQ(CsvField(InertText("x\t=1+1")), "\"x\t'=1+1\"");
+  EXPECT_EQ(CsvField(InertText("=1+1")), "'=1+1");
+  EXPECT_EQ(CsvField(InertText("a,@SUM(A1)")), "\"a,'@SUM(A1)\"");
+  EXPECT_EQ(CsvField(InertText("line\n-2")), "\"line\n'-2\"");
+  EXPECT_EQ(CsvField(InertText("\tx")), "\"'\tx\"");
+  EXPECT_EQ(CsvField(InertText("say \"hi\"")), "\"say \"\"hi\"\"\"");
+  EXPECT_EQ(CsvField(InertText("plain text - fine")), "plain text - fine");
+  EXPECT_EQ(CsvField(InertText("")), "");
 }
 
 }  // namespace
