@@ -85,6 +85,15 @@ std::optional<Participant> ByProlificId(Db& db, const std::string& study, const 
   return First(q);
 }
 
+bool StartedWith(Db& db, const std::string& participant, const std::string& prolific_study,
+                 const std::string& session) {
+  Stmt q(db,
+         "SELECT COALESCE(prolific_study_id, '') = ? AND (session_ids = ? OR instr(session_ids, ? || ',') = 1) "
+         "FROM prolific WHERE participant_id = ?");
+  q.Bind(1, prolific_study).Bind(2, session).Bind(3, session).Bind(4, participant);
+  return q.Step() && q.Int(0) != 0;
+}
+
 bool StillAt(Db& db, const Participant& p) {
   Stmt q(db,
          "SELECT status = 'active' AND stage = ? AND round = ? AND attempt = ? AND quiz_attempts = "

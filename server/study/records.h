@@ -33,6 +33,9 @@ std::optional<Participant> ByToken(Db& db, const std::string& token);
 std::optional<Participant> ByTokenInStudy(Db& db, const std::string& token,
                                           const std::string& study);
 std::optional<Participant> ByProlificId(Db& db, const std::string& study, const std::string& pid);
+// Whether the Prolific study and session ids are those the participant entered with first.
+bool StartedWith(Db& db, const std::string& participant, const std::string& prolific_study,
+                 const std::string& session);
 // Whether the participant is still where `p` was read (active, same stage, round, attempt and
 // quiz attempts): false when a parallel request moved them on.
 bool StillAt(Db& db, const Participant& p);

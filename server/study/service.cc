@@ -385,15 +385,32 @@ HttpResponse StudyService::Enter(const HttpRequest& req) {
     std::optional<Row> row;
     bool by_pid = false;
   };
+  // Another browser takes a participant over only with the whole Prolific triple the participant
+  // started with (PROLIFIC_PID, STUDY_ID, SESSION_ID: the same submission); with a known PID and
+  // anything else, the page says only that the id is in use — not whether or how the participant
+  // took part — and nothing changes.
+  bool in_use = false;
   Found found = store_.Read([&](Db& db) {
     Found f;
     if (cookie.size() == 32) f.row = records::ByTokenInStudy(db, cookie, c->id);
     if (!f.row && !pid.empty()) {
       f.row = records::ByProlificId(db, c->id, pid);
       f.by_pid = f.row.has_value();
+      if (f.row && (session.empty() || !records::StartedWith(db, f.row->id, study_id, session))) {
+        in_use = true;
+        f.row.reset();
+      }
     }
     return f;
   });
+  if (in_use) {
+    log::Limited(log::Level::kWarn, "study_entry_refused", "pid-in-use",
+                 {{"study", c->id}, {"why", "prolific id in use with another study or session id"}});
+    return Page(409, "Link in use",
+                "This Prolific ID is already in use for this study in another browser or "
+                "submission. Please continue in the browser where you started, or contact the "
+                "researcher through Prolific.");
+  }
   std::string token, csrf;
   if (found.row) {
     const Row& r = *found.row;

@@ -351,6 +351,31 @@ TEST(StudyFlow, RoundsWithARemotePartnerStart) {
   EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE json_extract(meta, '$.remote') = 1"), 1);
 }
 
+// Issue 28 item 7: someone else's PROLIFIC_PID from another browser, without the victim's study and
+// session ids, takes nothing over (and so cannot withdraw the victim), and the page is the same
+// whether the id took part or how far it got.
+TEST(StudyFlow, AnotherBrowserNeedsTheWholeProlificTripleToTakeOver) {
+  Deployment d("takeover");
+  SimParticipant victim("127.0.0.1", d.port, "flow");
+  ASSERT_EQ(victim.Enter("PROLIFIC_PID=vic&STUDY_ID=S1&SESSION_ID=s1").status, 303);
+  ASSERT_EQ(victim.Post("/api/participant/consent", {{"agree", true}}).status, 200);
+  for (const std::string link : {"PROLIFIC_PID=vic&STUDY_ID=S1&SESSION_ID=s2", "PROLIFIC_PID=vic&STUDY_ID=S1",
+                                 "PROLIFIC_PID=vic"}) {
+    SimParticipant attacker("127.0.0.1", d.port, "flow");
+    const auto r = attacker.Enter(link);
+    // 409 "link in use"; without STUDY_ID the link is not this study's at all (400).
+    EXPECT_EQ(r.status, link.find("STUDY_ID") == std::string::npos ? 400 : 409) << link;
+    EXPECT_EQ(attacker.GetRaw("/api/participant").status, 401) << link;  // no session
+  }
+  EXPECT_EQ(victim.Get()["stage"], "background");  // untouched, still signed in
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM participants"), 1);
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM events WHERE kind = 'reentry'"), 0);
+  // The same submission in a new browser continues where the participant was.
+  SimParticipant again("127.0.0.1", d.port, "flow");
+  ASSERT_EQ(again.Enter("PROLIFIC_PID=vic&STUDY_ID=S1&SESSION_ID=s1").status, 303);
+  EXPECT_EQ(again.Get()["stage"], "background");
+}
+
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
   Deployment d("resume", 10);
   SimParticipant p("127.0.0.1", d.port, "flow");
@@ -364,9 +389,10 @@ TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
   auto first = p.PlayRound(Wander, 4);
   ASSERT_TRUE(first.dropped);
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  // The reload: the same link in a new browser (a new token for the same Prolific id).
+  // The reload: the same link (the same Prolific submission) in a new browser: a new token for the
+  // same Prolific id.
   SimParticipant again("127.0.0.1", d.port, "flow");
-  ASSERT_EQ(again.Enter("PROLIFIC_PID=pr&STUDY_ID=S1&SESSION_ID=b").status, 303);
+  ASSERT_EQ(again.Enter("PROLIFIC_PID=pr&STUDY_ID=S1&SESSION_ID=a").status, 303);
   EXPECT_EQ(again.Get()["stage"], "practice");
   EXPECT_EQ(p.GetRaw("/api/participant").status, 401);  // the old browser's token is gone
   auto rest = again.PlayRound(Wander);
