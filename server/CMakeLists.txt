@@ -5,6 +5,7 @@ goat_add_library(goat_server_core
   SOURCES
     core/protocol.cc
     core/limits.cc
+    core/workers.cc
     core/log.cc
     core/metrics.cc
     core/game.cc

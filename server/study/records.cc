@@ -403,7 +403,14 @@ std::vector<std::string> ActivePlans(Db& db, const std::string& study) {
   return Texts(b);
 }
 
-std::vector<AdminRow> AdminList(Db& db, const std::string& study) {
+int64_t CountParticipants(Db& db, const std::string& study) {
+  Stmt q(db, "SELECT COUNT(*) FROM participants WHERE study_id = ?");
+  q.Bind(1, study);
+  q.Step();
+  return q.Int(0);
+}
+
+std::vector<AdminRow> AdminList(Db& db, const std::string& study, int64_t offset, int64_t limit) {
   std::vector<AdminRow> out;
   Stmt q(
       db,
@@ -413,8 +420,8 @@ std::vector<AdminRow> AdminList(Db& db, const std::string& study) {
       "t.kind = 'main'), "
       "(SELECT COUNT(*) FROM events e WHERE e.participant_id = p.id AND e.kind IN ('client_blur', "
       "'client_hidden')) "
-      "FROM participants p WHERE study_id = ? ORDER BY created_at");
-  q.Bind(1, study);
+      "FROM participants p WHERE study_id = ? ORDER BY created_at, id LIMIT ? OFFSET ?");
+  q.Bind(1, study).Bind(2, limit).Bind(3, offset);
   while (q.Step()) {
     AdminRow r;
     r.id = q.Text(0);

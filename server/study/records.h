@@ -127,6 +127,8 @@ struct AdminRow {
   int64_t round = 0, attempt = 0, last_activity_ms = 0, main_rounds_done = 0, focus_losses = 0;
   bool test = false;
 };
-std::vector<AdminRow> AdminList(Db& db, const std::string& study);
+// A page of the study's participants in the order they came.
+std::vector<AdminRow> AdminList(Db& db, const std::string& study, int64_t offset, int64_t limit);
+int64_t CountParticipants(Db& db, const std::string& study);
 
 }  // namespace goat::server::study::records

@@ -161,6 +161,11 @@ std::string CodeFor(const StudyConfig& c, const std::string& outcome) {
 StudyService::StudyService(std::vector<StudyConfig> studies, store::Store& store, Lobby& lobby,
                            ServiceOptions options)
     : studies_(std::move(studies)), store_(store), lobby_(lobby), options_(std::move(options)) {
+  if (options_.workers < 1 || options_.max_queued < 1 || !(options_.signup_burst >= 1) ||
+      !(options_.signups_per_minute > 0) || !(options_.signups_per_second_total > 0))
+    throw InputError("study service options: workers, queue, sign-up burst and rates must be positive");
+  signups_total_ = {5 * options_.signups_per_second_total, NowMs()};
+  workers_ = std::make_unique<BlockingWorkers>(options_.workers, options_.max_queued);
   for (size_t i = 0; i < studies_.size(); ++i)
     for (size_t j = 0; j < i; ++j)
       if (studies_[i].id == studies_[j].id)
@@ -323,6 +328,34 @@ bool StudyService::WriteIfStillAt(const Row& p, const std::function<void(Db&)>& 
   return !moved;
 }
 
+bool StudyService::SignupAllowed(const std::string& address) {
+  const int64_t now = NowMs();
+  std::lock_guard<std::mutex> lock(signup_mu_);
+  auto refill = [&](Bucket& b, double per_ms, double cap) {
+    b.tokens = std::min(cap, b.tokens + (now - b.at_ms) * per_ms);
+    b.at_ms = now;
+  };
+  refill(signups_total_, options_.signups_per_second_total / 1000.0, 5 * options_.signups_per_second_total);
+  auto it = signups_.find(address);
+  if (it == signups_.end()) {
+    if (signups_.size() >= 4096) {
+      // Full: forget the addresses whose buckets have refilled (they lose nothing).
+      for (auto b = signups_.begin(); b != signups_.end();) {
+        refill(b->second, options_.signups_per_minute / 60000.0, options_.signup_burst);
+        b = b->second.tokens >= options_.signup_burst ? signups_.erase(b) : std::next(b);
+      }
+      if (signups_.size() >= 4096) return false;  // 4096 addresses signing up at once: wait
+    }
+    it = signups_.emplace(address, Bucket{options_.signup_burst, now}).first;
+  }
+  Bucket& mine = it->second;
+  refill(mine, options_.signups_per_minute / 60000.0, options_.signup_burst);
+  if (mine.tokens < 1 || signups_total_.tokens < 1) return false;
+  mine.tokens -= 1;
+  signups_total_.tokens -= 1;
+  return true;
+}
+
 bool StudyService::OriginOk(const HttpRequest& req) const {
   const std::string origin = req.header("origin");
   if (origin.empty()) return true;  // same-origin fetches from older browsers may omit it
@@ -429,6 +462,12 @@ HttpResponse StudyService::Enter(const HttpRequest& req) {
                         json{{"by", found.by_pid ? "prolific_pid" : "cookie"}}.dump());
     });
   } else {
+    if (!SignupAllowed(req.address)) {
+      log::Limited(log::Level::kWarn, "study_signup_limited", req.address, {{"study", c->id}, {"address", req.address}});
+      return Page(429, "Please wait a moment",
+                  "Many people are joining this study right now. Please try the link again in a "
+                  "minute.");
+    }
     token = RandomHex128();
     csrf = RandomHex128();
     const std::string id = "p" + RandomHex128().substr(0, 24);
@@ -866,7 +905,7 @@ json StudyService::Progress() {
   });
 }
 
-json StudyService::Participants(const std::string& study) {
+json StudyService::Participants(const std::string& study, int64_t offset, int64_t limit) {
   const int64_t now = NowMs();
   std::map<std::string, LiveRound> live;
   {
@@ -875,7 +914,7 @@ json StudyService::Participants(const std::string& study) {
   }
   return store_.Read([&](Db& db) {
     json out = json::array();
-    for (const records::AdminRow& a : records::AdminList(db, study)) {
+    for (const records::AdminRow& a : records::AdminList(db, study, offset, limit)) {
       json row = {{"id", a.id},
                   {"status", a.status},
                   {"outcome", a.outcome},
@@ -894,50 +933,60 @@ json StudyService::Participants(const std::string& study) {
       }
       out.push_back(std::move(row));
     }
-    return out;
+    return json{{"total", records::CountParticipants(db, study)}, {"offset", offset}, {"limit", limit},
+                {"participants", std::move(out)}};
   });
 }
 
 void StudyService::AddRoutes(RouteTable& routes) {
   const std::string static_dir = FindStaticDir(lobby_.config().static_dir);
-  auto guard = [](auto fn) {
-    return [fn](const HttpRequest& req) {
-      try {
-        return fn(req);
-      } catch (const std::exception& e) {
-        log::Error("study_request_failed", {{"path", req.path}, {"error", e.what()}});
-        return JsonError(500, "internal error; please try again");
-      }
-    };
+  // Every route that touches the database runs on the service's workers; the I/O thread that
+  // received the request only queues it (or answers 503 when the queue is full).
+  auto on_workers = [this, &routes](std::string method, std::string pattern, RouteAuth auth, auto fn) {
+    routes.Add({std::move(method), std::move(pattern), auth, [this, fn](const HttpRequest& req, HttpReply reply) {
+                  auto task = [fn, req, reply] {
+                    try {
+                      reply(fn(req));
+                    } catch (const std::exception& e) {
+                      log::Error("study_request_failed", {{"path", req.path}, {"error", e.what()}});
+                      reply(JsonError(500, "internal error; please try again"));
+                    }
+                  };
+                  if (!workers_->Post(std::move(task)))
+                    reply(HttpResponse::Json(503, json{{"waiting", "busy"}}.dump()));
+                }});
   };
-  routes.Get("/study/{id}", guard([this](const HttpRequest& r) { return Enter(r); }));
+  on_workers("GET", "/study/{id}", RouteAuth::kPublic, [this](const HttpRequest& r) { return Enter(r); });
   routes.Get("/study/{id}/stage", [this, static_dir](const HttpRequest& r) {
     if (!Study(r.params.at("id")))
       return Page(404, "Study not found", "There is no study at this address.");
     return HttpResponse::File(static_dir, "study.html");
   });
-  routes.Get("/api/participant", guard([this](const HttpRequest& r) { return Participant(r); }));
-  routes.Post("/api/participant/consent",
-              guard([this](const HttpRequest& r) { return Consent(r); }));
-  routes.Post("/api/participant/answers",
-              guard([this](const HttpRequest& r) { return Answers(r); }));
-  routes.Post("/api/participant/round", guard([this](const HttpRequest& r) { return Round(r); }));
-  routes.Post("/api/participant/withdraw",
-              guard([this](const HttpRequest& r) { return Withdraw(r); }));
-  routes.Get("/api/participant/completion",
-             guard([this](const HttpRequest& r) { return Completion(r); }));
-  routes.Get("/api/admin/studies", guard([this](const HttpRequest&) {
-               return HttpResponse::Json(200, Progress().dump());
-             }),
-             RouteAuth::kAdmin);
-  routes.Get("/api/admin/studies/{id}/participants", guard([this](const HttpRequest& r) {
-               if (!Study(r.params.at("id"))) return JsonError(404, "no such study");
-               return HttpResponse::Json(200, Participants(r.params.at("id")).dump());
-             }),
-             RouteAuth::kAdmin);
-  routes.Get("/admin", [static_dir](const HttpRequest&) {
-    return HttpResponse::File(static_dir, "admin.html");
+  on_workers("GET", "/api/participant", RouteAuth::kPublic, [this](const HttpRequest& r) { return Participant(r); });
+  on_workers("POST", "/api/participant/consent", RouteAuth::kPublic, [this](const HttpRequest& r) { return Consent(r); });
+  on_workers("POST", "/api/participant/answers", RouteAuth::kPublic, [this](const HttpRequest& r) { return Answers(r); });
+  on_workers("POST", "/api/participant/round", RouteAuth::kPublic, [this](const HttpRequest& r) { return Round(r); });
+  on_workers("POST", "/api/participant/withdraw", RouteAuth::kPublic, [this](const HttpRequest& r) { return Withdraw(r); });
+  on_workers("GET", "/api/participant/completion", RouteAuth::kPublic,
+             [this](const HttpRequest& r) { return Completion(r); });
+  on_workers("GET", "/api/admin/studies", RouteAuth::kAdmin,
+             [this](const HttpRequest&) { return HttpResponse::Json(200, Progress().dump()); });
+  on_workers("GET", "/api/admin/studies/{id}/participants", RouteAuth::kAdmin, [this](const HttpRequest& r) {
+    if (!Study(r.params.at("id"))) return JsonError(404, "no such study");
+    int64_t offset = 0, limit = 100;
+    const auto q = ParseQuery(r.query);
+    if (!q) return JsonError(400, "query: offset=N&limit=M");
+    for (const auto& [k, v] : *q) {
+      int64_t* field = k == "offset" ? &offset : k == "limit" ? &limit : nullptr;
+      if (!field || v.empty() || v.size() > 9 || v.find_first_not_of("0123456789") != std::string::npos)
+        return JsonError(400, "query: offset=N&limit=M (M at most 500)");
+      *field = std::stoll(v);
+    }
+    if (limit < 1 || limit > 500) return JsonError(400, "limit: 1 to 500");
+    return HttpResponse::Json(200, Participants(r.params.at("id"), offset, limit).dump());
   });
+  routes.Get("/admin",
+             [static_dir](const HttpRequest&) { return HttpResponse::File(static_dir, "admin.html"); });
 }
 
 }  // namespace goat::server::study

@@ -18,6 +18,7 @@
 
 #include "server/core/http.h"
 #include "server/core/lobby.h"
+#include "server/core/workers.h"
 #include "server/store/store.h"
 #include "server/study/config.h"
 #include "server/study/records.h"
@@ -29,6 +30,15 @@ struct ServiceOptions {
   // Origins allowed to POST (the Origin header); empty: the request's own Host.
   std::vector<std::string> allowed_origins;
   int64_t active_window_ms = 10 * 60 * 1000;  // balance counts participants active this recently
+  // The participant and admin routes run on these threads, never on the network's I/O threads
+  // (which also run the games): database waits and withdrawals stall no game and no /healthz.
+  // Past `max_queued` waiting requests the answer is 503 {"waiting": "busy"} at once.
+  int workers = 4;
+  size_t max_queued = 512;
+  // New participants per address: a bucket of `signup_burst` refilled at `signups_per_minute`
+  // (a lab running a session from one address fits); all addresses together at most
+  // `signups_per_second_total` (burst 5 s of it). Past either: 429 and a page saying so.
+  double signup_burst = 40, signups_per_minute = 20, signups_per_second_total = 20;
 };
 
 class StudyService {
@@ -42,8 +52,9 @@ class StudyService {
   const std::vector<StudyConfig>& studies() const { return studies_; }
   // Admin: progress of every study (participants by status and stage, trials) as JSON.
   nlohmann::json Progress();
-  // Admin: every participant of a study (stage, round, last activity, flags, live game).
-  nlohmann::json Participants(const std::string& study);
+  // Admin: a page of a study's participants (stage, round, last activity, flags, live game), in
+  // the order they came: {"total", "offset", "limit", "participants": [...]}.
+  nlohmann::json Participants(const std::string& study, int64_t offset = 0, int64_t limit = 100);
 
   // The routes' work, public for tests without sockets.
   HttpResponse Enter(const HttpRequest& req);
@@ -88,6 +99,8 @@ class StudyService {
   void Interrupted(store::Db& db, const StudyConfig& c, const std::string& participant, int round,
                           int attempt);
   bool OriginOk(const HttpRequest& req) const;
+  // Takes one sign-up from `address`'s bucket and the total one; false when either is empty.
+  bool SignupAllowed(const std::string& address);
 
   std::vector<StudyConfig> studies_;
   store::Store& store_;
@@ -96,6 +109,15 @@ class StudyService {
   std::mutex mu_;
   std::map<std::string, LiveRound> live_;  // participant → the round being played
   std::set<std::string> starting_;         // participants whose round is being set up
+  struct Bucket {
+    double tokens = 0;
+    int64_t at_ms = 0;
+  };
+  std::mutex signup_mu_;
+  std::map<std::string, Bucket> signups_;  // per address, at most 4096 (full ones dropped first)
+  Bucket signups_total_;
+  // Last: destroyed first, so no queued request outlives the members it uses.
+  std::unique_ptr<BlockingWorkers> workers_;
 };
 
 }  // namespace goat::server::study

@@ -5,6 +5,8 @@
 // the round and a reload resumes it; kill -9 of the server loses no step the participant saw.
 #include <gtest/gtest.h>
 
+#include <atomic>
+
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -57,7 +59,7 @@ std::string StudyJson(int grace_s = 5, const std::string& beta = "greedy") {
 
 struct Deployment {
   explicit Deployment(const std::string& name, int grace_s = 5, const std::string& beta = "greedy",
-                      AgentFactory agents = EmbeddedAgentFactory())
+                      AgentFactory agents = EmbeddedAgentFactory(), ServiceOptions options = {})
       : dir(TempDir(name)) {
     config = ParseStudyConfig(StudyJson(grace_s, beta), "flow.json");
     ServerConfig c;
@@ -71,7 +73,7 @@ struct Deployment {
     c.max_connections_per_ip = 64;
     store = std::make_unique<store::Store>(dir + "/goat.db");
     server = std::make_unique<Server>(c, std::move(agents));
-    service = std::make_unique<StudyService>(std::vector<StudyConfig>{config}, *store, server->lobby());
+    service = std::make_unique<StudyService>(std::vector<StudyConfig>{config}, *store, server->lobby(), options);
     service->Recover();
     service->AddRoutes(server->routes());
     port = server->Start();
@@ -175,8 +177,22 @@ TEST(StudyFlow, ThreeParticipantsCompleteAndEveryStepIsRecordedAndMasked) {
   auto listed = HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants",
                          {{"Authorization", std::string("Bearer ") + kAdmin}});
   ASSERT_EQ(listed.status, 200);
-  EXPECT_EQ(json::parse(listed.body).size(), 3u);
-  EXPECT_EQ(json::parse(listed.body)[0]["main_rounds_done"], 2);
+  const json page = json::parse(listed.body);
+  EXPECT_EQ(page["total"], 3);
+  EXPECT_EQ(page["participants"].size(), 3u);
+  EXPECT_EQ(page["participants"][0]["main_rounds_done"], 2);
+  // Paged (issue 28 item 8): two at a time, then the third.
+  auto paged = [&](const std::string& q) {
+    return HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants?" + q,
+                    {{"Authorization", std::string("Bearer ") + kAdmin}});
+  };
+  EXPECT_EQ(json::parse(paged("offset=0&limit=2").body)["participants"].size(), 2u);
+  const json rest = json::parse(paged("offset=2&limit=2").body);
+  EXPECT_EQ(rest["participants"].size(), 1u);
+  EXPECT_EQ(rest["participants"][0]["id"], page["participants"][2]["id"]);
+  EXPECT_EQ(paged("limit=501").status, 400);
+  EXPECT_EQ(paged("offset=-1").status, 400);
+  EXPECT_EQ(paged("colour=red").status, 400);
   EXPECT_EQ(HttpCall("127.0.0.1", d.port, "GET", "/api/admin/studies/flow/participants").status, 401);
   EXPECT_EQ(HttpCall("127.0.0.1", d.port, "GET", "/admin").status, 200);
 }
@@ -374,6 +390,50 @@ TEST(StudyFlow, AnotherBrowserNeedsTheWholeProlificTripleToTakeOver) {
   SimParticipant again("127.0.0.1", d.port, "flow");
   ASSERT_EQ(again.Enter("PROLIFIC_PID=vic&STUDY_ID=S1&SESSION_ID=s1").status, 303);
   EXPECT_EQ(again.Get()["stage"], "background");
+}
+
+// Issue 28 item 8: new participants are limited per address (a burst, then a refill rate);
+// returning participants are not new and pass.
+TEST(StudyFlow, SignUpsAreLimitedPerAddress) {
+  ServiceOptions o;
+  o.signup_burst = 3;
+  o.signups_per_minute = 1;
+  Deployment d("signups", 5, "greedy", EmbeddedAgentFactory(), o);
+  std::vector<std::unique_ptr<SimParticipant>> people;
+  for (int i = 0; i < 3; ++i) {
+    people.push_back(std::make_unique<SimParticipant>("127.0.0.1", d.port, "flow"));
+    EXPECT_EQ(people.back()->Enter("PROLIFIC_PID=su" + std::to_string(i) + "&STUDY_ID=S1&SESSION_ID=s").status, 303);
+  }
+  SimParticipant late("127.0.0.1", d.port, "flow");
+  EXPECT_EQ(late.Enter("PROLIFIC_PID=su9&STUDY_ID=S1&SESSION_ID=s").status, 429);
+  EXPECT_EQ(people[0]->Enter().status, 303);  // a returning participant (the cookie)
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM participants"), 3);
+}
+
+// Issue 28 item 6: a lock held on the database by another process stalls only the study's own
+// requests (on the service's workers), never the I/O threads: /healthz answers at once while two
+// sign-ups wait, and both complete once the lock goes.
+TEST(StudyFlow, ALockHeldElsewhereFreezesNeitherHealthNorTheIoThreads) {
+  Deployment d("locked");
+  store::Db other(d.dir + "/goat.db");
+  other.Exec("BEGIN EXCLUSIVE");
+  std::vector<std::thread> waiting;
+  std::atomic<int> entered{0};
+  for (int i = 0; i < 2; ++i)
+    waiting.emplace_back([&, i] {
+      SimParticipant p("127.0.0.1", d.port, "flow");
+      if (p.Enter("PROLIFIC_PID=lk" + std::to_string(i) + "&STUDY_ID=S1&SESSION_ID=s").status == 303) ++entered;
+    });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // both sign-ups are waiting now
+  for (int k = 0; k < 5; ++k) {
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(HttpCall("127.0.0.1", d.port, "GET", "/healthz").status, 200);
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 0.5);
+  }
+  EXPECT_EQ(entered.load(), 0);
+  other.Exec("COMMIT");
+  for (auto& t : waiting) t.join();
+  EXPECT_EQ(entered.load(), 2);
 }
 
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {

@@ -1,9 +1,10 @@
 // The admin page: the token is typed in (never stored), and every data request sends it as
 // `Authorization: Bearer …`. Shows each study's progress per layout, its participants (stage,
-// round, last activity, flags, live game), the balance table and the server's metrics;
+// round, last activity, flags, live game; 100 a page), the balance table and the server's metrics;
 // refreshed every 5 s.
 const $ = (id) => document.getElementById(id);
 let token = '';
+const offsets = {};  // per study: the first participant shown
 
 function el(tag, text) {
   const e = document.createElement(tag);
@@ -44,8 +45,17 @@ async function refresh() {
       panel.appendChild(table(['status/stage', 'count'], Object.entries(s.participants)));
       panel.appendChild(el('h3', 'Trials'));
       panel.appendChild(table(['status', 'trials', 'steps'], Object.entries(s.trials).map(([k, v]) => [k, v.trials, v.steps])));
-      const people = await get(`/api/admin/studies/${encodeURIComponent(s.id)}/participants`);
-      panel.appendChild(el('h3', 'Participants'));
+      const page = await get(`/api/admin/studies/${encodeURIComponent(s.id)}/participants?offset=${offsets[s.id] || 0}&limit=100`);
+      const people = page.participants;
+      panel.appendChild(el('h3', `Participants ${page.total ? page.offset + 1 : 0}–${page.offset + people.length} of ${page.total}`));
+      const nav = el('p');
+      for (const [label, to] of [['previous 100', Math.max(0, page.offset - 100)], ['next 100', page.offset + 100]]) {
+        const b = el('button', label);
+        b.disabled = to === page.offset || to >= page.total;
+        b.addEventListener('click', () => { offsets[s.id] = to; refresh(); });
+        nav.appendChild(b);
+      }
+      panel.appendChild(nav);
       panel.appendChild(table(['id', 'status', 'stage', 'round', 'attempt', 'layout', 'rounds done', 'idle (s)', 'focus losses', 'live game', 'flags'],
         people.map((p) => [p.id, p.status, p.stage, p.round, p.attempt, p.layout, p.main_rounds_done, p.idle_s, p.focus_losses,
           p.live_game || '', [p.test ? 'test' : '', p.exclusion].filter(Boolean).join('; ')])));
