@@ -326,6 +326,11 @@ Lobby::Created Lobby::CreateGame(GameSpec spec, std::optional<int64_t> ref) {
     if (auto l = weak.lock()) OnOver(l);
   };
   games_[live->id] = live;
+  // The game's first wake (its join deadline while a seat is open), on its own context: a game
+  // nobody joins ends by itself ("expired") and frees its place.
+  live->host->Post([weak] {
+    if (auto l = weak.lock(); l && !l->over) l->host->Arm(l->game->NextWake());
+  });
   out.live = live;
   return out;
 }

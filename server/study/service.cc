@@ -161,7 +161,8 @@ std::string CodeFor(const StudyConfig& c, const std::string& outcome) {
 StudyService::StudyService(std::vector<StudyConfig> studies, store::Store& store, Lobby& lobby,
                            ServiceOptions options)
     : studies_(std::move(studies)), store_(store), lobby_(lobby), options_(std::move(options)) {
-  if (options_.workers < 1 || options_.max_queued < 1 || !(options_.signup_burst >= 1) ||
+  if (options_.workers < 1 || options_.max_queued < 1 || options_.rounds_per_address < 1 ||
+      options_.round_join_timeout_s < 1 || !(options_.signup_burst >= 1) ||
       !(options_.signups_per_minute > 0) || !(options_.signups_per_second_total > 0))
     throw InputError("study service options: workers, queue, sign-up burst and rates must be positive");
   signups_total_ = {5 * options_.signups_per_second_total, NowMs()};
@@ -267,6 +268,9 @@ void StudyService::FinishTrial(Db& db, const StudyConfig& c, const std::string& 
                                int attempt, const std::string& reason, int steps, double score) {
   const bool complete = reason == "horizon";
   records::EndTrial(db, trial, complete, reason, steps, score);
+  // A round nobody joined (its place freed after round_join_timeout_s) costs the participant no
+  // attempt: they stay where they are and may ask for the round again.
+  if (reason == "expired" && steps == 0) return;
   // Only if the participant is still at this round's attempt (not withdrawn meanwhile).
   const auto at = records::PositionOf(db, participant);
   if (!at) return;
@@ -719,8 +723,20 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
               200, json{{"game_id", it->second.game_id}, {"key", it->second.key}}.dump());
         live_.erase(it);
       }
-      if (!starting_.insert(p->id).second)
-        return HttpResponse::Json(503, json{{"waiting", "starting"}}.dump());
+      if (starting_.count(p->id)) return HttpResponse::Json(503, json{{"waiting", "starting"}}.dump());
+      // An address's rounds, unjoined ones included, count against its cap: strangers cannot
+      // hold every place with rounds nobody plays.
+      int at_address = 0;
+      for (const auto& [id, lr] : live_)
+        if (lr.address == req.address)
+          if (auto g = lr.live.lock(); g && !g->over) ++at_address;
+      for (const auto& [id, address] : starting_) at_address += address == req.address;
+      if (at_address >= options_.rounds_per_address) {
+        log::Limited(log::Level::kWarn, "study_round_refused", req.address,
+                     {{"why", "rounds_per_address"}, {"address", req.address}});
+        return HttpResponse::Json(503, json{{"waiting", "capacity"}}.dump());
+      }
+      starting_[p->id] = req.address;
     }
     struct Unmark {
       StudyService* s;
@@ -805,7 +821,7 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
     spec.address = "study:" + p->id;  // one game per participant at a time; not the per-address cap
     spec.masked = true;
     spec.pause_grace_ms = c.disconnect_grace_s * 1000;
-    spec.open_seat_timeout_s = std::max(120, c.disconnect_grace_s);
+    spec.open_seat_timeout_s = options_.round_join_timeout_s;  // joining; a drop later has the grace
     const std::string participant = p->id;
     const int round = p->round, attempt = p->attempt;
     spec.recorder = store_.TrialRecorder(
@@ -828,7 +844,7 @@ HttpResponse StudyService::Round(const HttpRequest& req) {
     }
     {
       std::lock_guard<std::mutex> lock(mu_);
-      live_[participant] = {created.live->id, key, trial, created.live};
+      live_[participant] = {created.live->id, key, trial, req.address, created.live};
     }
     return HttpResponse::Json(200, json{{"game_id", created.live->id}, {"key", key}}.dump());
   });

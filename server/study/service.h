@@ -39,6 +39,12 @@ struct ServiceOptions {
   // (a lab running a session from one address fits); all addresses together at most
   // `signups_per_second_total` (burst 5 s of it). Past either: 429 and a page saying so.
   double signup_burst = 40, signups_per_minute = 20, signups_per_second_total = 20;
+  // Rounds from one address at a time (being set up, waiting to be joined or playing; a lab's
+  // session behind one address fits), and how long a round waits for its participant to join
+  // before it ends and frees its place. Past the cap: 503 {"waiting": "capacity"} (the page
+  // waits and asks again).
+  int rounds_per_address = 12;
+  int round_join_timeout_s = 20;
 };
 
 class StudyService {
@@ -68,7 +74,7 @@ class StudyService {
  private:
   using Row = records::Participant;
   struct LiveRound {
-    std::string game_id, key, trial_id;
+    std::string game_id, key, trial_id, address;
     std::weak_ptr<LiveGame> live;
   };
   const StudyConfig* Study(const std::string& id) const;
@@ -108,7 +114,7 @@ class StudyService {
   ServiceOptions options_;
   std::mutex mu_;
   std::map<std::string, LiveRound> live_;  // participant → the round being played
-  std::set<std::string> starting_;         // participants whose round is being set up
+  std::map<std::string, std::string> starting_;  // participant → address, while its round is set up
   struct Bucket {
     double tokens = 0;
     int64_t at_ms = 0;

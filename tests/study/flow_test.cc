@@ -436,6 +436,41 @@ TEST(StudyFlow, ALockHeldElsewhereFreezesNeitherHealthNorTheIoThreads) {
   EXPECT_EQ(entered.load(), 2);
 }
 
+// Issue 28 item 1: rounds asked for and never joined count against their address's cap and free
+// their place after round_join_timeout_s, costing the participant no attempt.
+TEST(StudyFlow, UnjoinedRoundsCountAgainstTheirAddressAndExpireQuickly) {
+  ServiceOptions o;
+  o.rounds_per_address = 2;
+  o.round_join_timeout_s = 2;
+  Deployment d("unjoined", 5, "greedy", EmbeddedAgentFactory(), o);
+  std::vector<std::unique_ptr<SimParticipant>> people;
+  for (int i = 0; i < 3; ++i) {
+    people.push_back(std::make_unique<SimParticipant>("127.0.0.1", d.port, "flow"));
+    SimParticipant& p = *people.back();
+    p.Enter("PROLIFIC_PID=uj" + std::to_string(i) + "&STUDY_ID=S1&SESSION_ID=s");
+    json s = p.Get();
+    while (s["stage"] != "practice") {
+      if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
+      else p.AnswerPage(d.config, s);
+      s = p.Get();
+    }
+  }
+  EXPECT_EQ(people[0]->Post("/api/participant/round", json::object()).status, 200);
+  EXPECT_EQ(people[1]->Post("/api/participant/round", json::object()).status, 200);
+  const auto full = people[2]->Post("/api/participant/round", json::object());
+  EXPECT_EQ(full.status, 503);
+  EXPECT_NE(full.body.find("capacity"), std::string::npos);
+  std::this_thread::sleep_for(std::chrono::milliseconds(3000));  // both unjoined rounds expire
+  EXPECT_EQ(people[2]->Post("/api/participant/round", json::object()).status, 200);
+  const json again = people[0]->Get();
+  EXPECT_EQ(again["stage"], "practice");
+  EXPECT_EQ(again["attempt"], 1);  // no attempt lost
+  const auto r = people[0]->PlayRound(Wander);
+  EXPECT_EQ(r.end_reason, "horizon");
+  d.store->Flush();
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM trials WHERE end_reason = 'expired' AND steps = 0"), 2);
+}
+
 TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
   Deployment d("resume", 10);
   SimParticipant p("127.0.0.1", d.port, "flow");
