@@ -330,7 +330,19 @@ void Game::LockstepStep(TimePoint now) {
 bool Game::HoldForStore(TimePoint now) {
   if (!config_.recorder || config_.recorder->Durable()) {
     store_wait_.reset();
+    store_hold_since_.reset();
     return false;
+  }
+  if (!store_hold_since_) store_hold_since_ = now;
+  if (config_.recorder->Failed() ||
+      now - *store_hold_since_ >= std::chrono::milliseconds(config_.store_hold_limit_ms)) {
+    // A step that cannot be made durable ends the round: never a game going on without it.
+    log::Error("game_storage_failed", {{"game", config_.id},
+                                       {"why", config_.recorder->Failed() ? "a step was not recorded"
+                                                                          : "the store did not answer in time"}});
+    store_wait_.reset();
+    End("storage");
+    return true;
   }
   if (!store_wait_) {
     ++store_waits_;

@@ -65,6 +65,9 @@ struct GameConfig {
   bool lockstep = false;
   uint64_t seed = 0;
   std::shared_ptr<Recorder> recorder;  // null: not recorded
+  // The longest the game holds for a step to become durable; past it (or as soon as the
+  // recorder reports Failed()) the game ends with reason "storage".
+  int store_hold_limit_ms = 25000;
   std::string trial_id;  // defaults to id
   Metrics* metrics = nullptr;  // optional, shared by every game of a server
   // The creator address's step budget: lockstep steps wait for a token, real-time steps are
@@ -215,6 +218,7 @@ class Game {
   int lockstep_timeouts_ = 0;
   std::optional<TimePoint> budget_wait_;  // lockstep: the step budget's next token
   std::optional<TimePoint> store_wait_;   // the recorder's steps are not durable yet
+  std::optional<TimePoint> store_hold_since_;  // since when the game has held for the recorder
   int late_ticks_ = 0;                    // ticks later than a third of the tick
   TimePoint last_late_log_{};
   std::vector<float> lateness_ms_;

@@ -64,6 +64,9 @@ class Recorder {
   // while this is false (it waits, counted as lateness): a recorder that commits on its own
   // thread (the study database) makes each step durable before the participant sees the next.
   virtual bool Durable() const { return true; }
+  // Whether a step could not be made durable (the store gave up on it after its retries): the
+  // game then ends the round with reason "storage" instead of going on without it.
+  virtual bool Failed() const { return false; }
   // Something happened in the game besides a step (pause, resume, a client's focus loss), as a
   // JSON object; recorders that keep events store it. Called on the game's context.
   virtual void Event(const std::string& kind, const std::string& detail_json) {

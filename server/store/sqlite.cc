@@ -22,12 +22,19 @@ Db::Db(const std::string& path, bool read_only) {
 
 Db::~Db() { sqlite3_close_v2(db_); }
 
+void Db::set_busy_timeout(int ms) { sqlite3_busy_timeout(db_, ms); }
+
+bool DbError::transient() const {
+  return code_ == SQLITE_BUSY || code_ == SQLITE_LOCKED || code_ == SQLITE_FULL || code_ == SQLITE_IOERR ||
+         code_ == SQLITE_PROTOCOL;
+}
+
 void Db::Exec(const std::string& sql) {
   char* err = nullptr;
   if (sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &err) != SQLITE_OK) {
     std::string msg = err ? err : sqlite3_errmsg(db_);
     sqlite3_free(err);
-    throw DbError("SQL failed (" + sql.substr(0, 60) + "): " + msg);
+    throw DbError("SQL failed (" + sql.substr(0, 60) + "): " + msg, sqlite3_errcode(db_) & 0xff);
   }
 }
 
@@ -35,7 +42,8 @@ int64_t Db::changes() const { return sqlite3_changes(db_); }
 
 Stmt::Stmt(Db& db, std::string_view sql) : db_(db), sql_(sql) {
   if (sqlite3_prepare_v2(db.raw(), sql_.c_str(), static_cast<int>(sql_.size()), &st_, nullptr) != SQLITE_OK)
-    throw DbError("SQL prepare failed (" + sql_.substr(0, 60) + "): " + sqlite3_errmsg(db.raw()));
+    throw DbError("SQL prepare failed (" + sql_.substr(0, 60) + "): " + sqlite3_errmsg(db.raw()),
+                  sqlite3_errcode(db.raw()) & 0xff);
 }
 
 Stmt::~Stmt() { sqlite3_finalize(st_); }
@@ -67,7 +75,7 @@ bool Stmt::Step() {
   const int rc = sqlite3_step(st_);
   if (rc == SQLITE_ROW) return true;
   if (rc == SQLITE_DONE) return false;
-  throw DbError("SQL failed (" + sql_.substr(0, 60) + "): " + sqlite3_errmsg(db_.raw()));
+  throw DbError("SQL failed (" + sql_.substr(0, 60) + "): " + sqlite3_errmsg(db_.raw()), rc & 0xff);
 }
 
 void Stmt::Run() {

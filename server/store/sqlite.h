@@ -15,7 +15,14 @@ namespace goat::server::store {
 
 class DbError : public std::runtime_error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit DbError(const std::string& what, int code = 0) : std::runtime_error(what), code_(code) {}
+  int code() const { return code_; }  // SQLite's primary result code (0: not SQLite's)
+  // A failure that may pass (the database busy or locked elsewhere, the disk full, an I/O error):
+  // worth trying again.
+  bool transient() const;
+
+ private:
+  int code_;
 };
 
 class Db {
@@ -27,6 +34,7 @@ class Db {
   Db(const Db&) = delete;
   Db& operator=(const Db&) = delete;
   void Exec(const std::string& sql);
+  void set_busy_timeout(int ms);
   sqlite3* raw() const { return db_; }
   int64_t changes() const;
 

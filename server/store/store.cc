@@ -1,9 +1,11 @@
 #include "server/store/store.h"
 
+#include <algorithm>
 #include <chrono>
 #include <ctime>
 #include <filesystem>
 #include <set>
+#include <thread>
 
 #include "server/core/log.h"
 
@@ -123,12 +125,14 @@ std::string IsoNow() {
   return out;
 }
 
-Store::Store(std::string path, size_t queue_capacity) : path_(std::move(path)), capacity_(queue_capacity) {
+Store::Store(std::string path, size_t queue_capacity, StoreRetry retry)
+    : path_(std::move(path)), capacity_(queue_capacity), retry_(retry) {
   namespace fs = std::filesystem;
   const fs::path parent = fs::path(path_).parent_path();
   std::error_code ec;
   if (!parent.empty()) fs::create_directories(parent, ec);
   writer_ = std::make_unique<Db>(path_);
+  writer_->set_busy_timeout(retry_.busy_timeout_ms);
   writer_->Exec("BEGIN IMMEDIATE");
   writer_->Exec(kSchema);
   {
@@ -214,35 +218,60 @@ void Store::Loop() {
       busy_ = true;
     }
     const auto start = std::chrono::steady_clock::now();
-    std::vector<std::pair<bool, std::string>> results(batch.size(), {true, ""});
+    std::vector<std::pair<bool, std::string>> results;
     bool committed = false;
     std::string batch_error;
-    try {
-      writer_->Exec("BEGIN IMMEDIATE");
-      for (size_t i = 0; i < batch.size(); ++i) {
-        writer_->Exec("SAVEPOINT item");
+    for (int attempt = 0;; ++attempt) {
+      results.assign(batch.size(), {true, ""});
+      bool transient = false;
+      try {
+        writer_->Exec("BEGIN IMMEDIATE");
+        for (size_t i = 0; i < batch.size(); ++i) {
+          writer_->Exec("SAVEPOINT item");
+          try {
+            batch[i].fn(*writer_);
+            writer_->Exec("RELEASE item");
+          } catch (const DbError& e) {
+            // A failure that may pass fails the whole batch, to be tried again as a whole.
+            if (e.transient()) throw;
+            results[i] = {false, e.what()};
+            writer_->Exec("ROLLBACK TO item");
+            writer_->Exec("RELEASE item");
+          } catch (const std::exception& e) {
+            results[i] = {false, e.what()};
+            writer_->Exec("ROLLBACK TO item");
+            writer_->Exec("RELEASE item");
+          }
+        }
+        writer_->Exec("COMMIT");
+        committed = true;
+      } catch (const std::exception& e) {
+        batch_error = e.what();
+        const auto* db = dynamic_cast<const DbError*>(&e);
+        transient = db && db->transient();
         try {
-          batch[i].fn(*writer_);
-          writer_->Exec("RELEASE item");
-        } catch (const std::exception& e) {
-          results[i] = {false, e.what()};
-          writer_->Exec("ROLLBACK TO item");
-          writer_->Exec("RELEASE item");
-          failures_.fetch_add(1);
-          log::Error("store_write_failed", {{"error", e.what()}});
+          writer_->Exec("ROLLBACK");
+        } catch (...) {
         }
       }
-      writer_->Exec("COMMIT");
-      committed = true;
-    } catch (const std::exception& e) {
-      batch_error = e.what();
-      try {
-        writer_->Exec("ROLLBACK");
-      } catch (...) {
+      if (committed) break;
+      const double waited = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+      if (!transient || waited >= retry_.retry_for_ms) {
+        failures_.fetch_add(batch.size());
+        log::Error("store_commit_failed", {{"error", batch_error}, {"items", batch.size()}, {"attempts", attempt + 1},
+                                           {"gave_up_after_ms", static_cast<int64_t>(waited)}});
+        break;
       }
-      failures_.fetch_add(batch.size());
-      log::Error("store_commit_failed", {{"error", batch_error}, {"items", batch.size()}});
+      retries_.fetch_add(1);
+      if (attempt == 0) log::Error("store_commit_retrying", {{"error", batch_error}, {"items", batch.size()}});
+      std::this_thread::sleep_for(std::chrono::milliseconds(std::min(1000, 50 << std::min(attempt, 5))));
     }
+    if (committed)
+      for (const auto& [ok, error] : results)
+        if (!ok) {
+          failures_.fetch_add(1);
+          log::Error("store_write_failed", {{"error", error}});
+        }
     commits_.fetch_add(1);
     items_.fetch_add(batch.size());
     last_commit_us_ = static_cast<uint64_t>(
@@ -294,7 +323,12 @@ class TrialRecorderImpl final : public Recorder, public std::enable_shared_from_
         trial_, step.t + 1 >= step.horizon, false);
   }
 
-  bool Durable() const override { return settled_.load(std::memory_order_acquire) >= queued_; }
+  // A step that failed is never durable: the game holds, and ends the round ("storage") once
+  // Failed() says the store gave up on it.
+  bool Durable() const override {
+    return failed_.load(std::memory_order_acquire) == 0 && settled_.load(std::memory_order_acquire) >= queued_;
+  }
+  bool Failed() const override { return failed_.load(std::memory_order_acquire) > 0; }
 
   void Event(const std::string& kind, const std::string& detail) override {
     store_.Write([trial = trial_, participant = participant_, kind, detail, at = IsoNow()](Db& db) {

@@ -22,12 +22,22 @@
 
 namespace goat::server::store {
 
+// How the writer treats a batch that failed for a reason that may pass (the database locked
+// elsewhere, a full disk, an I/O error): it rolls the whole batch back and tries it again, backing
+// off up to 1 s, for up to `retry_for_ms`; only then do its items fail (a trial's steps: the
+// recorder reports Failed(), and the game ends the round with reason "storage"). Nothing is
+// treated as written that was not committed.
+struct StoreRetry {
+  int busy_timeout_ms = 5000;  // SQLite's own wait for a lock, per attempt
+  int retry_for_ms = 20000;
+};
+
 class Store {
  public:
   // Opens or creates the database (and its folder), creates the schema, starts the writer.
   // `queue_capacity`: above this many queued items `overloaded()` is true (callers then stop
   // starting new rounds); nothing queued is ever dropped.
-  explicit Store(std::string path, size_t queue_capacity = 100000);
+  explicit Store(std::string path, size_t queue_capacity = 100000, StoreRetry retry = {});
   ~Store();  // commits everything queued, then stops
   Store(const Store&) = delete;
   Store& operator=(const Store&) = delete;
@@ -62,6 +72,7 @@ class Store {
   uint64_t commits() const { return commits_.load(); }
   uint64_t items_written() const { return items_.load(); }
   uint64_t failures() const { return failures_.load(); }
+  uint64_t retries() const { return retries_.load(); }  // batches tried again
   double last_commit_ms() const { return last_commit_us_.load() / 1000.0; }
 
  private:
@@ -83,7 +94,8 @@ class Store {
   std::deque<Item> queue_;
   bool busy_ = false;
   bool stop_ = false;
-  std::atomic<uint64_t> commits_{0}, items_{0}, failures_{0}, last_commit_us_{0};
+  StoreRetry retry_;
+  std::atomic<uint64_t> commits_{0}, items_{0}, failures_{0}, retries_{0}, last_commit_us_{0};
   std::thread thread_;
 };
 

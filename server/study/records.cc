@@ -347,6 +347,13 @@ void InterruptOrphan(Db& db, const std::string& trial) {
   u.Bind(1, trial).Run();
 }
 
+int64_t RecordedSteps(Db& db, const std::string& trial) {
+  Stmt q(db, "SELECT COUNT(*) FROM steps WHERE trial_id = ?");
+  q.Bind(1, trial);
+  q.Step();
+  return q.Int(0);
+}
+
 void RecountSteps(Db& db, const std::string& trial) {
   Stmt u(db,
          "UPDATE trials SET steps = (SELECT COUNT(*) FROM steps WHERE trial_id = ?) WHERE id = ?");

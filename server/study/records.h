@@ -107,6 +107,8 @@ std::vector<RunningTrial> RunningTrials(Db& db);
 void InterruptOrphan(Db& db, const std::string& trial);
 // The trial's step count from its recorded steps.
 void RecountSteps(Db& db, const std::string& trial);
+// How many of the trial's steps are in the database.
+int64_t RecordedSteps(Db& db, const std::string& trial);
 // The score and kind of the participant's last complete trial.
 std::optional<std::pair<double, std::string>> LastCompleteTrial(Db& db,
                                                                 const std::string& participant);

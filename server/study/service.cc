@@ -266,8 +266,14 @@ void StudyService::Interrupted(Db& db, const StudyConfig& c, const std::string& 
 void StudyService::FinishTrial(Db& db, const StudyConfig& c, const std::string& participant,
                                const std::string& trial, const std::string& kind, int round,
                                int attempt, const std::string& reason, int steps, double score) {
-  const bool complete = reason == "horizon";
-  records::EndTrial(db, trial, complete, reason, steps, score);
+  // Complete only with every step recorded: a trial whose steps did not all reach the database is
+  // never marked complete, whatever the game says.
+  const int64_t recorded = records::RecordedSteps(db, trial);
+  const bool complete = reason == "horizon" && recorded == steps;
+  if (reason == "horizon" && !complete)
+    log::Error("trial_steps_missing", {{"trial", trial}, {"steps", steps}, {"recorded", recorded}});
+  records::EndTrial(db, trial, complete, complete || reason != "horizon" ? reason : "storage",
+                    static_cast<int>(recorded), score);
   // A round nobody joined (its place freed after round_join_timeout_s) costs the participant no
   // attempt: they stay where they are and may ask for the round again.
   if (reason == "expired" && steps == 0) return;

@@ -46,7 +46,8 @@ class SlowRecorder : public Recorder {
     records.push_back(json::parse(StepRecordJson(s)));
     ++queued;
   }
-  bool Durable() const override { return durable >= queued; }
+  bool Durable() const override { return !failed && durable >= queued; }
+  bool Failed() const override { return failed; }
   void End(const std::string& r, int, double, std::function<void()> done) override {
     reason = r;
     done();
@@ -55,6 +56,7 @@ class SlowRecorder : public Recorder {
   std::vector<json> records;
   std::vector<std::pair<std::string, std::string>> events;
   int queued = 0, durable = 0;
+  bool failed = false;
   std::string reason;
 };
 
@@ -153,6 +155,38 @@ TEST(ServerPlan, TheGameWaitsForTheRecorderBeforeTheNextTick) {
   EXPECT_EQ(g.game->timestep(), 2);
   EXPECT_FLOAT_EQ(g.game->lateness_ms().back(), 1.0f);  // the wait counts as lateness
   EXPECT_EQ(rec->records[0]["player_0_id"], "participant-1");
+}
+
+// Issue 28 item 5: a step the store gave up on ends the round ("storage") at the next tick, and a
+// store that does not answer ends it after store_hold_limit_ms — never a game going on without
+// its steps.
+TEST(ServerPlan, AStepThatCannotBeRecordedEndsTheRoundWithStorage) {
+  {
+    auto rec = std::make_shared<SlowRecorder>();
+    PlanGame g(rec);
+    auto me = std::make_shared<FakeConn>();
+    ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+    g.game->Start(g.t0);
+    g.game->OnWake(g.T(3150));  // step 0
+    rec->failed = true;         // the store gave up on it
+    g.game->OnWake(g.T(3300));
+    EXPECT_TRUE(g.game->over());
+    EXPECT_EQ(rec->reason, "storage");
+    EXPECT_EQ(g.game->timestep(), 1);  // no step after the lost one
+  }
+  auto rec = std::make_shared<SlowRecorder>();
+  PlanGame g(rec);
+  auto me = std::make_shared<FakeConn>();
+  ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+  g.game->Start(g.t0);
+  g.game->OnWake(g.T(3150));
+  g.game->OnWake(g.T(3300));  // held from here
+  EXPECT_FALSE(g.game->over());
+  g.game->OnWake(g.T(3300 + 24999));
+  EXPECT_FALSE(g.game->over());
+  g.game->OnWake(g.T(3300 + 25000));
+  EXPECT_TRUE(g.game->over());
+  EXPECT_EQ(rec->reason, "storage");
 }
 
 TEST(ServerPlan, ADroppedParticipantPausesTheGameAndRejoinsWithTheKey) {

@@ -148,6 +148,46 @@ TEST(StudyStore, KillNineLosesNoDurableStep) {
 namespace goat::server::store {
 namespace {
 
+// Issue 28 item 5: a database locked elsewhere (or a full disk) is waited out: the batch is tried
+// again and no step is lost; a step the store cannot write within its retry bound fails the
+// recorder, which is then never durable again.
+TEST(StudyStore, ALockHeldElsewhereIsWaitedOutAndAStepBeyondTheBoundFailsTheRecorder) {
+  const ov::Layout L = ov::Layout::Load("cramped_room");
+  const std::string path = TempDb("retry");
+  auto finish = [](Db&, const std::string&, int, double) {};
+  {
+    Store s(path, 100000, StoreRetry{20, 5000});
+    AddTrial(s, "tr");
+    auto rec = s.TrialRecorder("tr", "p1", finish);
+    Db other(path);
+    other.Exec("BEGIN EXCLUSIVE");
+    for (int t = 0; t < 20; ++t) rec->Step(Record(L, t, 400));
+    std::this_thread::sleep_for(std::chrono::milliseconds(600));
+    EXPECT_FALSE(rec->Durable());
+    EXPECT_FALSE(rec->Failed());
+    other.Exec("COMMIT");
+    s.Flush();
+    EXPECT_TRUE(rec->Durable());
+    EXPECT_EQ(Count(s, "SELECT COUNT(*) FROM steps WHERE trial_id = 'tr'"), 20);
+    EXPECT_GT(s.retries(), 0u);
+    EXPECT_EQ(s.failures(), 0u);
+  }
+  Store s(path, 100000, StoreRetry{20, 300});
+  AddTrial(s, "tr2");
+  auto rec = s.TrialRecorder("tr2", "p1", finish);
+  Db other(path);
+  other.Exec("BEGIN EXCLUSIVE");
+  rec->Step(Record(L, 0, 400));
+  for (int i = 0; i < 200 && !rec->Failed(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  EXPECT_TRUE(rec->Failed());
+  EXPECT_FALSE(rec->Durable());
+  other.Exec("COMMIT");
+  rec->Step(Record(L, 1, 400));
+  s.Flush();
+  EXPECT_FALSE(rec->Durable());  // the lost step stays lost: the game must end the round
+  EXPECT_EQ(Count(s, "SELECT COUNT(*) FROM steps WHERE trial_id = 'tr2' AND t = 0"), 0);
+}
+
 // answers.csv (issue 28 item 12): free text with a separator, tab or line break is quoted, and a
 // formula start after any of them is made inert as at the start of the value.
 TEST(StudyExport, FreeTextIsQuotedAndItsFormulaStartsAreInert) {
