@@ -327,13 +327,27 @@ void Game::LockstepStep(TimePoint now) {
   DoStep(now, 0);
 }
 
+void Game::SendPendingState(TimePoint now) {
+  if (!pending_state_) return;
+  if (!config_.recorder || config_.recorder->Durable()) {
+    Broadcast(pending_state_->first, pending_state_->second, false);
+    pending_state_.reset();
+    return;
+  }
+  if (!paused_) store_wait_ = now + std::chrono::milliseconds(1);  // ask again in a moment
+}
+
 bool Game::HoldForStore(TimePoint now) {
   if (!config_.recorder || config_.recorder->Durable()) {
     store_wait_.reset();
     store_hold_since_.reset();
     return false;
   }
-  if (!store_hold_since_) store_hold_since_ = now;
+  if (!store_hold_since_) {
+    store_hold_since_ = now;
+    ++store_waits_;
+    if (config_.metrics) config_.metrics->store_waits.fetch_add(1, std::memory_order_relaxed);
+  }
   if (config_.recorder->Failed() ||
       now - *store_hold_since_ >= std::chrono::milliseconds(config_.store_hold_limit_ms)) {
     // A step that cannot be made durable ends the round: never a game going on without it.
@@ -343,10 +357,6 @@ bool Game::HoldForStore(TimePoint now) {
     store_wait_.reset();
     End("storage");
     return true;
-  }
-  if (!store_wait_) {
-    ++store_waits_;
-    if (config_.metrics) config_.metrics->store_waits.fetch_add(1, std::memory_order_relaxed);
   }
   store_wait_ = now + std::chrono::milliseconds(1);
   return true;
@@ -374,6 +384,7 @@ void Game::OnWake(TimePoint now) {
     return;
   }
   if (phase_ != Phase::kRunning) return;
+  SendPendingState(now);
   if (paused_) {
     if (now >= pause_deadline_) Finish("interrupted", nullptr);
     return;
@@ -537,7 +548,12 @@ void Game::DoStep(TimePoint now, double late_ms) {
     detailed += '}';
   }
   plain += '}';
-  Broadcast(plain, detailed, false);
+  if (config_.recorder && !config_.recorder->Durable()) {
+    pending_state_.emplace(std::move(plain), std::move(detailed));
+    store_wait_ = now + std::chrono::milliseconds(1);
+  } else {
+    Broadcast(plain, detailed, false);
+  }
 
   if (state_.timestep >= config_.horizon) {
     Finish("horizon", nullptr);
@@ -575,6 +591,14 @@ void Game::Finish(const std::string& reason, const Viewer* leaver, const std::st
   std::shared_ptr<const std::string> main = message(reason);
   std::shared_ptr<const std::string> partner;
   std::vector<std::pair<std::shared_ptr<Viewer>, std::shared_ptr<const std::string>>> out;
+  // A state held back for its step goes out with game_over, once the end (committed with that
+  // step) is durable — unless the round ends because the store could not record it.
+  if (pending_state_ && reason != "storage") {
+    auto plain = std::make_shared<const std::string>(pending_state_->first);
+    auto detailed = pending_state_->second.empty() ? plain : std::make_shared<const std::string>(pending_state_->second);
+    for (auto& v : viewers_) out.emplace_back(v.viewer, v.detail ? detailed : plain);
+  }
+  pending_state_.reset();
   for (auto& v : viewers_) {
     if (reason == "left" && v.viewer.get() != leaver) {
       if (!partner) partner = message("partner_left");

@@ -219,6 +219,10 @@ class Game {
   std::optional<TimePoint> budget_wait_;  // lockstep: the step budget's next token
   std::optional<TimePoint> store_wait_;   // the recorder's steps are not durable yet
   std::optional<TimePoint> store_hold_since_;  // since when the game has held for the recorder
+  // A step's state (plain, detailed), held back until the step is durable: no client sees a
+  // state whose step a crash could still lose.
+  std::optional<std::pair<std::string, std::string>> pending_state_;
+  void SendPendingState(TimePoint now);
   int late_ticks_ = 0;                    // ticks later than a third of the tick
   TimePoint last_late_log_{};
   std::vector<float> lateness_ms_;

@@ -157,6 +157,26 @@ TEST(ServerPlan, TheGameWaitsForTheRecorderBeforeTheNextTick) {
   EXPECT_EQ(rec->records[0]["player_0_id"], "participant-1");
 }
 
+// Issue 28 item 9: the state after a step goes out only once that step is durable, so a crash can
+// never lose a step a participant has seen.
+TEST(ServerPlan, AStateGoesOutOnlyOnceItsStepIsDurable) {
+  auto rec = std::make_shared<SlowRecorder>();
+  PlanGame g(rec);
+  auto me = std::make_shared<FakeConn>();
+  ASSERT_EQ(g.game->Join(me, std::nullopt, false, SeatKind::kHuman, "", "k3y"), 0);
+  g.game->Start(g.t0);
+  g.game->OnWake(g.T(3150));  // step 0, not durable yet
+  EXPECT_EQ(g.game->timestep(), 1);
+  EXPECT_TRUE(me->Of("state").empty());
+  EXPECT_EQ(*g.game->NextWake(), g.T(3151));
+  g.game->OnWake(g.T(3151));
+  EXPECT_TRUE(me->Of("state").empty());
+  rec->durable = 1;
+  g.game->OnWake(g.T(3152));
+  ASSERT_EQ(me->Of("state").size(), 1u);
+  EXPECT_EQ(me->Of("state")[0]["timestep"], 1);
+}
+
 // Issue 28 item 5: a step the store gave up on ends the round ("storage") at the next tick, and a
 // store that does not answer ends it after store_hold_limit_ms — never a game going on without
 // its steps.

@@ -581,9 +581,9 @@ TEST(StudyFlow, KillNineDuringARoundLosesNoStepAndTheRoundRestarts) {
       return std::make_tuple(q.Text(0), q.Int(1), q.Int(2));
     });
     EXPECT_EQ(std::get<0>(last), "interrupted") << "kill " << round;
-    // The participant saw the state after step (last_timestep − 1): every step before it is
-    // durable (step t is committed before the state after step t + 1 goes out).
-    EXPECT_GE(std::get<2>(last), played.last_timestep - 1) << "kill " << round << " after " << states << " states";
+    // The participant saw the state after step (last_timestep − 1), and a state goes out only once
+    // its step is durable (issue 28 item 9): every step up to that one is recorded.
+    EXPECT_GE(std::get<2>(last), played.last_timestep) << "kill " << round << " after " << states << " states";
     EXPECT_EQ(std::get<1>(last), std::get<2>(last));
   }
 }
