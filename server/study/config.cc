@@ -207,7 +207,8 @@ StudyConfig ParseStudyConfig(const std::string& text, const std::string& source,
     c.prolific.redirect_base = po.Str("redirect_base", c.prolific.redirect_base, 500);
     if (const json* codes = po.Get("completion_codes")) {
       Obj co(*codes, source, "prolific.completion_codes");
-      for (const char* outcome : {"complete", "no_consent", "failed_quiz", "withdrawn", "timed_out", "technical_problem"}) {
+      for (const char* outcome :
+           {"complete", "no_consent", "failed_quiz", "withdrawn", "timed_out", "technical_problem", "full"}) {
         std::string code = co.Str(outcome, "", 64);
         if (!code.empty()) c.prolific.codes[outcome] = code;
       }
@@ -389,6 +390,12 @@ StudyConfig LoadStudyConfig(const std::string& path) {
 
 std::vector<std::string> ValidateStudy(const StudyConfig& c, const std::string& images_dir) {
   std::vector<std::string> problems;
+  // A participant turned away (the study full when they reach the rounds, a technical problem)
+  // must get a code to tell Prolific, as Prolific expects.
+  if (!c.prolific.study_id.empty() && !c.prolific.codes.count("full") && !c.prolific.codes.count("technical_problem"))
+    problems.push_back(
+        "prolific.completion_codes: neither 'full' nor 'technical_problem' is set, so a participant turned away "
+        "(study full, technical problem) would get no code");
   for (const auto& page : c.instructions)
     if (!page.image.empty() && !fs::is_regular_file(fs::path(images_dir) / page.image))
       problems.push_back("instruction image '" + page.image + "' is not in " + images_dir);

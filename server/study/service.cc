@@ -153,7 +153,10 @@ namespace {
 
 std::string CodeFor(const StudyConfig& c, const std::string& outcome) {
   auto it = c.prolific.codes.find(outcome);
-  return it == c.prolific.codes.end() ? "" : it->second;
+  if (it != c.prolific.codes.end()) return it->second;
+  // Turned away because the study is full: the technical-problem code when there is no own one.
+  if (outcome == "full") return CodeFor(c, "technical_problem");
+  return "";
 }
 
 }  // namespace
@@ -233,7 +236,7 @@ void StudyService::Advance(Db& db, const StudyConfig& c, const std::string& part
   auto [next, next_round] = Next(c, stage, round);
   // The assignment is made when the participant first reaches the main rounds.
   if (next == "round" && next_round == 1 && !EnsurePlan(db, c, participant)) {
-    records::End(db, participant, "ended", "full", CodeFor(c, "technical_problem"));
+    records::End(db, participant, "ended", "full", CodeFor(c, "full"));
     return;
   }
   if (next == "done") {
@@ -446,6 +449,12 @@ HttpResponse StudyService::Enter(const HttpRequest& req) {
     }
     return f;
   });
+  // A Prolific study's link carries all three Prolific parameters; without them only a returning
+  // participant (the cookie) enters.
+  if (!in_use && !found.row && !c->prolific.study_id.empty() && (pid.empty() || study_id.empty() || session.empty()))
+    return Page(400, "Please start from Prolific",
+                "This study is run on Prolific: please open it from your Prolific study page, so that "
+                "your participation can be recorded.");
   if (in_use) {
     log::Limited(log::Level::kWarn, "study_entry_refused", "pid-in-use",
                  {{"study", c->id}, {"why", "prolific id in use with another study or session id"}});

@@ -40,8 +40,8 @@ std::string TempDir(const std::string& name) {
   return d.string();
 }
 
-std::string StudyJson(int grace_s = 5, const std::string& beta = "greedy") {
-  return R"({"id":"flow","title":"Flow test","prolific":{"study_id":"S1","completion_codes":{"complete":"CODE-OK","no_consent":"CODE-NO"}},
+std::string StudyJson(int grace_s = 5, const std::string& beta = "greedy", const std::string& prolific_study = "S1") {
+  return R"({"id":"flow","title":"Flow test","prolific":{"study_id":")" + prolific_study + R"(","completion_codes":{"complete":"CODE-OK","no_consent":"CODE-NO","technical_problem":"CODE-TECH"}},
     "consent":"Please agree.",
     "instructions":[{"title":"Move","text":"Arrows.","image":"space-arrows.png"}],
     "quiz":[{"id":"q1","text":"Pot?","choices":["a","b"],"correct":"b"}],
@@ -59,9 +59,10 @@ std::string StudyJson(int grace_s = 5, const std::string& beta = "greedy") {
 
 struct Deployment {
   explicit Deployment(const std::string& name, int grace_s = 5, const std::string& beta = "greedy",
-                      AgentFactory agents = EmbeddedAgentFactory(), ServiceOptions options = {})
+                      AgentFactory agents = EmbeddedAgentFactory(), ServiceOptions options = {},
+                      const std::string& prolific_study = "S1")
       : dir(TempDir(name)) {
-    config = ParseStudyConfig(StudyJson(grace_s, beta), "flow.json");
+    config = ParseStudyConfig(StudyJson(grace_s, beta, prolific_study), "flow.json");
     ServerConfig c;
     c.port = 0;
     c.free_play = false;
@@ -269,7 +270,8 @@ TEST(StudyFlow, HostileRequestsAreRefusedAndLeaveTheDataIntact) {
 }
 
 TEST(StudyFlow, ALinkWithoutProlificIdsGetsAGeneratedIdAndTheConditionIsNeverRedrawn) {
-  Deployment d("redraw");
+  // A study not run on Prolific (no prolific.study_id): the bare link is the way in.
+  Deployment d("redraw", 5, "greedy", EmbeddedAgentFactory(), {}, "");
   SimParticipant p("127.0.0.1", d.port, "flow");
   ASSERT_EQ(p.Enter().status, 303);  // no Prolific parameters: a generated pseudonymous id
   json s = p.Get();
@@ -390,6 +392,23 @@ TEST(StudyFlow, AnotherBrowserNeedsTheWholeProlificTripleToTakeOver) {
   SimParticipant again("127.0.0.1", d.port, "flow");
   ASSERT_EQ(again.Enter("PROLIFIC_PID=vic&STUDY_ID=S1&SESSION_ID=s1").status, 303);
   EXPECT_EQ(again.Get()["stage"], "background");
+}
+
+// Issue 28 item 2: with prolific.study_id set, a link without all three Prolific parameters lets
+// no new participant in; a participant turned away because the study is full gets a code.
+TEST(StudyFlow, AProlificStudyNeedsItsParametersAndTheTurnedAwayGetACode) {
+  Deployment d("prolific");
+  for (const std::string link : {"", "PROLIFIC_PID=x1", "PROLIFIC_PID=x1&STUDY_ID=S1", "STUDY_ID=S1&SESSION_ID=s"}) {
+    SimParticipant p("127.0.0.1", d.port, "flow");
+    EXPECT_EQ(p.Enter(link).status, 400) << link;
+  }
+  EXPECT_EQ(d.Count("SELECT COUNT(*) FROM participants"), 0);
+  StudyConfig c = d.config;
+  EXPECT_TRUE(ValidateStudy(c, std::string(GOAT_SOURCE_DIR) + "/web_static/instructions").empty());
+  c.prolific.codes.erase("technical_problem");
+  EXPECT_FALSE(ValidateStudy(c, std::string(GOAT_SOURCE_DIR) + "/web_static/instructions").empty());  // no full code
+  c.prolific.codes["full"] = "CODE-FULL";
+  EXPECT_TRUE(ValidateStudy(c, std::string(GOAT_SOURCE_DIR) + "/web_static/instructions").empty());
 }
 
 // Issue 28 item 8: new participants are limited per address (a burst, then a refill rate);
