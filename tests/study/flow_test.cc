@@ -101,6 +101,16 @@ struct Deployment {
 
 int Wander(const json&, int) { return static_cast<int>(std::rand() % 6); }
 
+// Consent and every page up to the practice round.
+void ToPractice(SimParticipant& p, const StudyConfig& config) {
+  json s = p.Get();
+  while (s["stage"] != "practice") {
+    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
+    else p.AnswerPage(config, s);
+    s = p.Get();
+  }
+}
+
 TEST(StudyFlow, ThreeParticipantsCompleteAndEveryStepIsRecordedAndMasked) {
   Deployment d("three");
   std::vector<std::unique_ptr<SimParticipant>> people;
@@ -241,12 +251,7 @@ TEST(StudyFlow, HostileRequestsAreRefusedAndLeaveTheDataIntact) {
   // Another participant cannot join the victim's round without its key.
   SimParticipant other("127.0.0.1", d.port, "flow");
   other.Enter("PROLIFIC_PID=attacker&STUDY_ID=S1&SESSION_ID=b");
-  json s = p.Get();
-  while (s["stage"] != "practice") {
-    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
-    else p.AnswerPage(d.config, s);
-    s = p.Get();
-  }
+  ToPractice(p, d.config);
   auto ticket = json::parse(p.Post("/api/participant/round", json::object()).body);
   WsClient ws;
   ws.Connect("ws://127.0.0.1:" + std::to_string(d.port) + "/ws");
@@ -274,12 +279,7 @@ TEST(StudyFlow, ALinkWithoutProlificIdsGetsAGeneratedIdAndTheConditionIsNeverRed
   Deployment d("redraw", 5, "greedy", EmbeddedAgentFactory(), {}, "");
   SimParticipant p("127.0.0.1", d.port, "flow");
   ASSERT_EQ(p.Enter().status, 303);  // no Prolific parameters: a generated pseudonymous id
-  json s = p.Get();
-  while (s["stage"] != "practice") {
-    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
-    else p.AnswerPage(d.config, s);
-    s = p.Get();
-  }
+  ToPractice(p, d.config);
   p.PlayRound(Wander);
   ASSERT_EQ(p.Get()["stage"], "round");
   auto plan = [&] {
@@ -467,12 +467,7 @@ TEST(StudyFlow, UnjoinedRoundsCountAgainstTheirAddressAndExpireQuickly) {
     people.push_back(std::make_unique<SimParticipant>("127.0.0.1", d.port, "flow"));
     SimParticipant& p = *people.back();
     p.Enter("PROLIFIC_PID=uj" + std::to_string(i) + "&STUDY_ID=S1&SESSION_ID=s");
-    json s = p.Get();
-    while (s["stage"] != "practice") {
-      if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
-      else p.AnswerPage(d.config, s);
-      s = p.Get();
-    }
+    ToPractice(p, d.config);
   }
   EXPECT_EQ(people[0]->Post("/api/participant/round", json::object()).status, 200);
   EXPECT_EQ(people[1]->Post("/api/participant/round", json::object()).status, 200);
@@ -494,12 +489,7 @@ TEST(StudyFlow, ADroppedConnectionPausesAndAReloadResumesTheRound) {
   Deployment d("resume", 10);
   SimParticipant p("127.0.0.1", d.port, "flow");
   p.Enter("PROLIFIC_PID=pr&STUDY_ID=S1&SESSION_ID=a");
-  json s = p.Get();
-  while (s["stage"] != "practice") {
-    if (s["stage"] == "consent") p.Post("/api/participant/consent", {{"agree", true}});
-    else p.AnswerPage(d.config, s);
-    s = p.Get();
-  }
+  ToPractice(p, d.config);
   auto first = p.PlayRound(Wander, 4);
   ASSERT_TRUE(first.dropped);
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
