@@ -30,8 +30,9 @@ std::unique_ptr<Agent> MakeAgent(const std::string& spec);
 
 // Where registry names of checkpoints are resolved: $GOAT_CHECKPOINTS, else "checkpoints".
 std::string CheckpointRoot();
-// The checkpoint directory a spec names (a directory with config.json, or
-// "<algorithm>:<layout>:seed<k>" → <root>/<layout>/<algorithm>/seed<k>), "" if it names none.
+// The checkpoint directory a spec names (a directory with config.json, a run's
+// checkpoints/latest file — the folder it names beside it —, or "<algorithm>:<layout>:seed<k>" →
+// <root>/<layout>/<algorithm>/seed<k>), "" if it names none.
 std::string CheckpointDir(const std::string& spec);
 
 struct AgentInfo {

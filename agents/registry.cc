@@ -1,5 +1,6 @@
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 
 #include "agents/agent.h"
@@ -52,6 +53,17 @@ std::string CheckpointDir(const std::string& spec) {
   namespace fs = std::filesystem;
   std::error_code ec;
   if (fs::is_regular_file(fs::path(spec) / "config.json", ec)) return spec;
+  // A run's checkpoints/latest: a file naming the newest checkpoint folder beside it.
+  if (fs::path(spec).filename() == "latest" && fs::is_regular_file(spec, ec)) {
+    std::ifstream in(spec);
+    std::string name;
+    std::getline(in, name);
+    const fs::path dir = fs::path(spec).parent_path() / name;
+    if (name.empty() || name.find('/') != std::string::npos || name[0] == '.' ||
+        !fs::is_regular_file(dir / "config.json", ec))
+      throw InputError(spec + " names no checkpoint folder beside it ('" + name.substr(0, 64) + "')");
+    return dir.string();
+  }
   // <algorithm>:<layout>:seed<k>
   size_t a = spec.find(':'), b = spec.rfind(':');
   if (a == std::string::npos || a == b || spec.compare(b + 1, 4, "seed") != 0) return "";

@@ -15,8 +15,8 @@ int main(int argc, char** argv) {
   mallopt(M_TRIM_THRESHOLD, 512 << 20);
   mallopt(M_TOP_PAD, 64 << 20);
   CLI::App app{
-      "goat-overcooked: an exact, fast Overcooked engine and (as the project grows) a game "
-      "server, human-study system and cooperator trainer.",
+      "goat-overcooked: an exact, fast Overcooked engine with a real-time game server, a "
+      "human-study system and a trainer for GOAT and its baselines.",
       "goat"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "goat-overcooked 0.1.0");

@@ -249,6 +249,15 @@ TEST(Checkpoint, RegistryNames) {
             "sp:counter_circuit_o_1order:seed3");
   EXPECT_THROW(MakeAgent("sp:counter_circuit_o_1order:seed4"), InputError);
   unsetenv("GOAT_CHECKPOINTS");
+  // A run's checkpoints/latest names the newest checkpoint beside it (issue 31 item 12).
+  const std::string run = ::testing::TempDir() + "/ckrun/checkpoints";
+  fs::remove_all(run);
+  SaveCheckpoint(run + "/it_000032", actor);
+  std::ofstream(run + "/latest") << "it_000032\n";
+  EXPECT_EQ(CheckpointDir(run + "/latest"), run + "/it_000032");
+  EXPECT_EQ(MakeAgent(run + "/latest")->name(), run + "/latest");
+  std::ofstream(run + "/latest") << "../../etc\n";
+  EXPECT_THROW(MakeAgent(run + "/latest"), InputError);
 }
 
 }  // namespace
