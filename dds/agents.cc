@@ -168,14 +168,25 @@ void AgentClient::Loop() {
         heartbeat_reader_, [&](const std::vector<const goat_dds_WorkerHeartbeat*>& beats) {
           std::lock_guard<std::mutex> lock(mu_);
           for (const goat_dds_WorkerHeartbeat* h : beats) {
-            if (h->protocol != kProtocol) {
+            if (h->protocol != kProtocol || h->agents._length > 256) {
               ++malformed_;
               continue;
             }
             std::vector<std::string> agents;
             for (uint32_t k = 0; k < h->agents._length; ++k)
               agents.push_back(Str(h->agents._buffer[k]));
-            workers_[Str(h->worker)] = {NowUs(), std::move(agents)};
+            const std::string name = Str(h->worker);
+            const int64_t now = NowUs();
+            if (!workers_.count(name) && workers_.size() >= 1024) {
+              // Bounded (issue 28 item 3): workers silent for a minute go; then the longest silent.
+              for (auto w = workers_.begin(); w != workers_.end();)
+                w = now - w->second.first > 60'000'000 ? workers_.erase(w) : std::next(w);
+              if (workers_.size() >= 1024)
+                workers_.erase(std::min_element(workers_.begin(), workers_.end(), [](const auto& a, const auto& b) {
+                  return a.second.first < b.second.first;
+                }));
+            }
+            workers_[name] = {now, std::move(agents)};
           }
         });
   }
@@ -184,6 +195,7 @@ void AgentClient::Loop() {
 // ---- worker side ----
 
 struct AgentWorker::Seat {
+  int64_t last_us = 0;  // its last request
   std::unique_ptr<agents::Agent> agent;
   std::shared_ptr<const ov::Layout> layout;
   std::string agent_name, layout_name;
@@ -273,7 +285,19 @@ void AgentWorker::Run() {
             try {
               if (game.empty() || r->seat < 0 || r->seat > 8 || !r->state_json)
                 throw InputError("bad request");
-              auto& slot = seats_[{game, r->seat}];
+              const auto key = std::make_pair(game, static_cast<int>(r->seat));
+              if (!seats_.count(key) && seats_.size() >= kMaxSeats) {
+                // Full: seats idle for a minute go (their games ended). A flood of made-up games
+                // never evicts a seat that is playing: while the table is full of active seats, a
+                // new one is refused (ignored and counted) instead.
+                for (auto s = seats_.begin(); s != seats_.end();)
+                  s = !s->second || start - s->second->last_us > 60'000'000 ? seats_.erase(s) : std::next(s);
+                if (seats_.size() >= kMaxSeats) {
+                  ++ignored_;
+                  continue;
+                }
+              }
+              auto& slot = seats_[key];
               if (!slot || r->seq == 0 || slot->agent_name != agent ||
                   slot->layout_name != layout || slot->old_dynamics != r->old_dynamics) {
                 if (!ov::BundledLayoutText(layout)) throw InputError("unknown layout");
@@ -296,6 +320,7 @@ void AgentWorker::Run() {
                 s->agent->Reset(*L, r->seat);
                 slot = std::move(s);
               }
+              slot->last_us = start;
               const ov::State state = ov::StateFromJson(*slot->layout, r->state_json, "request");
               const int action = slot->agent->Act(state, slot->rng);
               goat_dds_AgentReply rep{};
@@ -313,8 +338,6 @@ void AgentWorker::Run() {
             }
           }
         });
-    // Seats of games not heard from for a minute are dropped (their games ended).
-    if (seats_.size() > 4096) seats_.clear();
   }
   beats.join();
   dds_delete(ws);

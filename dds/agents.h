@@ -107,6 +107,7 @@ class AgentWorker {
   std::atomic<bool> stop_{false};
   std::atomic<uint64_t> served_{0}, malformed_{0}, ignored_{0};
   struct Seat;
+  static constexpr size_t kMaxSeats = 4096;  // games × seats it keeps agent state for
   std::map<std::pair<std::string, int>, std::unique_ptr<Seat>> seats_;
   std::mutex beat_mu_;
   int rollout_threads_ = 0;

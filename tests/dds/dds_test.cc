@@ -172,6 +172,38 @@ TEST(Dds, MalformedSamplesAreIgnoredAndCounted) {
   EXPECT_TRUE(WaitFor([&] { return client.Poll("ggood", 1, 0).has_value(); }));
 }
 
+// Issue 28 item 3 (the bounded tables): a flood of made-up workers' heartbeats keeps the client's
+// worker table at 1,024 entries and the real worker in it; a flood of requests for made-up games
+// never evicts a game that is playing (the worker refuses the new ones while it is full).
+TEST(Dds, FloodsOfFakeHeartbeatsAndGamesAreBounded) {
+  Domain d(DomainFor(5));
+  AgentClient client(d);
+  Served w(d);
+  ASSERT_TRUE(WaitFor([&] { return client.Served("greedy"); }));
+  const dds_entity_t beats = dds_create_writer(d.participant(), d.heartbeat_topic(), nullptr, nullptr);
+  for (int i = 0; i < 3000; ++i) {
+    goat_dds_WorkerHeartbeat h{};
+    snprintf(h.worker, sizeof h.worker, "fake%d", i);
+    h.protocol = kProtocol;
+    h.at_us = NowUs();
+    dds_write(beats, &h);
+  }
+  dds_delete(beats);
+  ASSERT_TRUE(WaitFor([&] { return client.Workers(60000).count("fake2999") == 1; }));
+  EXPECT_LE(client.Workers(60000).size(), 1024u);
+  EXPECT_TRUE(WaitFor([&] { return client.Served("greedy"); }));  // the real one beats again
+  // A real game, then 5,000 made-up ones: the real game's seat keeps its agent and is answered.
+  const ov::Layout L = ov::Layout::Load("cramped_room");
+  const std::string state = ov::StateToJson(L, L.start_state());
+  client.Request("greal", 1, 0, "greedy", "cramped_room", false, state, NowUs() + 1000000);
+  ASSERT_TRUE(WaitFor([&] { return client.Poll("greal", 1, 0).has_value(); }));
+  for (int i = 0; i < 5000; ++i)
+    client.Request("gfake" + std::to_string(i), 1, 0, "greedy", "cramped_room", false, state, NowUs() + 1000000);
+  ASSERT_TRUE(WaitFor([&] { return w.worker->stats().ignored >= 5000 - 4095; }, 60000ms));
+  client.Request("greal", 1, 1, "greedy", "cramped_room", false, state, NowUs() + 1000000);
+  EXPECT_TRUE(WaitFor([&] { return client.Poll("greal", 1, 1).has_value(); }, 20000ms));
+}
+
 TEST(Dds, AWorkerOfAnotherDomainOrWithAnotherTypeIsNotUsed) {
   Domain d(DomainFor(4)), other(DomainFor(4) + 1);
   AgentClient client(d);
