@@ -77,11 +77,16 @@ function(goat_add_test name)
     set(ARG_TIMEOUT 600)
   endif()
   # One ctest entry per test case, so a failure names its case and ctest can run them in parallel.
+  # PROPERTIES is a flat key/value list that gtest_discover_tests splits at every semicolon: two
+  # labels ("unit;net") would pair up wrongly ("LABELS unit net RESOURCE_LOCK dds") and the lock
+  # was lost that way, so DDS tests could meet on one domain. The labels become one ("unit,net";
+  # ctest -L takes a regular expression, so -L net still selects them).
+  string(REPLACE ";" "," labels "${ARG_LABELS}")
   if(ARG_RESOURCE_LOCK)
-    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
-                         RESOURCE_LOCK ${ARG_RESOURCE_LOCK} DISCOVERY_TIMEOUT 60)
+    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} RESOURCE_LOCK ${ARG_RESOURCE_LOCK}
+                         LABELS "${labels}" DISCOVERY_TIMEOUT 60)
   else()
-    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${ARG_LABELS}"
+    gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} LABELS "${labels}"
                          DISCOVERY_TIMEOUT 60)
   endif()
 endfunction()
